@@ -1,0 +1,154 @@
+//! `motionlake index ROOT... --lake DIR`
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use motionlake::decode::DecodeOptions;
+use motionlake::index::{self, IndexOptions, IndexSummary};
+use motionlake::limits::Limits;
+
+use super::EXIT_BAD_INPUT;
+
+/// Crawl ROOTs and write (or refresh) the lake.
+///
+/// Every `.bvh`, `.gltf` and `.glb` file under the ROOTs is decoded on a thread pool, its joints'
+/// world positions are computed for every frame, and the lake's `sequences`, `skeletons` and
+/// `frames` tables are replaced by the result in one atomic step per table: readers see the
+/// previous lake or the new one, never a half-written table.
+///
+/// A file that cannot be read or decoded does not stop the run: it becomes a `sequences` row with
+/// status 'error' and a message naming the stage, the cause and, for BVH, the line.
+///
+/// Exit status: 0 when the run completed (even if some files were bad), 1 with --strict when any
+/// file failed, 2 when the lake could not be written or the arguments are wrong.
+///
+/// Examples:
+///
+///   motionlake index ~/mocap --lake ~/lake
+///
+///   motionlake index archive/cmu archive/bandai --lake lake --jobs 2 --json
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct IndexArgs {
+    /// Directories (or single files) to crawl. Symlinks are not followed.
+    #[arg(required = true, value_name = "ROOT")]
+    pub roots: Vec<PathBuf>,
+
+    /// The lake directory to write; created if missing.
+    #[arg(long, value_name = "DIR")]
+    pub lake: PathBuf,
+
+    /// Worker threads [default: one per core].
+    #[arg(long, short = 'j', value_name = "N")]
+    pub jobs: Option<usize>,
+
+    /// Sampling rate for glTF animations, in frames per second.
+    #[arg(long, value_name = "FPS", default_value_t = 30.0)]
+    pub gltf_fps: f64,
+
+    /// Exit with status 1 if any file failed to decode.
+    #[arg(long)]
+    pub strict: bool,
+
+    /// Hide the progress bar.
+    #[arg(long, short = 'q')]
+    pub quiet: bool,
+
+    /// Print the end-of-run summary as JSON on stdout instead of a table.
+    #[arg(long)]
+    pub json: bool,
+
+    /// Largest file read, in bytes; larger files become error rows.
+    #[arg(long, value_name = "BYTES", default_value_t = Limits::default().max_file_bytes, help_heading = "Limits")]
+    pub max_file_bytes: u64,
+
+    /// Most frames one take may declare.
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_frames, help_heading = "Limits")]
+    pub max_frames: u64,
+
+    /// Most joints one skeleton may have.
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_joints, help_heading = "Limits")]
+    pub max_joints: u64,
+
+    /// Most channels one BVH file may declare (sum over joints).
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_channels, help_heading = "Limits")]
+    pub max_channels: u64,
+}
+
+pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
+    if !(args.gltf_fps.is_finite() && args.gltf_fps > 0.0 && args.gltf_fps <= 10_000.0) {
+        anyhow::bail!("--gltf-fps must be a positive number up to 10000, got {}", args.gltf_fps);
+    }
+    let limits = Limits {
+        max_file_bytes: args.max_file_bytes,
+        max_frames: args.max_frames,
+        max_joints: args.max_joints,
+        max_channels: args.max_channels,
+        ..Limits::default()
+    };
+    let options = IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits } };
+    let progress = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        let bar = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
+        bar.set_style(
+            ProgressStyle::with_template("{spinner} indexing [{elapsed_precise}] {wide_bar} {binary_bytes}/{binary_total_bytes} {binary_bytes_per_sec} {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        bar
+    };
+    let summary = index::run(&args.roots, &args.lake, &options, &progress).with_context(|| format!("indexing into {}", args.lake.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print_summary(&summary);
+    }
+    Ok(if args.strict && summary.files_failed > 0 { ExitCode::from(EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
+}
+
+fn thousands(n: u64) -> String {
+    let s = n.to_string();
+    let mut out = String::new();
+    for (i, c) in s.chars().enumerate() {
+        if i > 0 && (s.len() - i) % 3 == 0 {
+            out.push(',');
+        }
+        out.push(c);
+    }
+    out
+}
+
+fn print_summary(s: &IndexSummary) {
+    println!(
+        "indexed {} files ({} ok, {} failed) in {:.2} s: {:.1} MB/s, {} frames/s on {} threads",
+        thousands(s.files),
+        thousands(s.files_ok),
+        thousands(s.files_failed),
+        s.seconds,
+        s.mb_per_s,
+        thousands(s.frames_per_s as u64),
+        s.jobs
+    );
+    println!("  takes      {}", thousands(s.takes));
+    println!("  frames     {}", thousands(s.frames));
+    println!("  skeletons  {}", thousands(s.skeletons));
+    println!("  input      {:.1} MB", s.bytes as f64 / 1e6);
+    if !s.errors_by_kind.is_empty() {
+        let kinds: Vec<String> = s.errors_by_kind.iter().map(|(k, n)| format!("{k} {n}")).collect();
+        println!("  errors     {}", kinds.join(", "));
+        const SHOWN: usize = 10;
+        for f in s.failures.iter().take(SHOWN) {
+            println!("    {}: {}: {}", f.source_path, f.stage, f.message);
+        }
+        if s.failures.len() > SHOWN {
+            println!("    … and {} more (see --json, or the sequences table where status = 'error')", s.failures.len() - SHOWN);
+        }
+    }
+    println!("lake {} (run {})", s.lake, s.run_id);
+    for table in index::TABLES {
+        println!("  {table:<10} {}/{table}/*.parquet", s.lake);
+    }
+}

@@ -1,0 +1,39 @@
+//! Subcommands, one file each.
+
+mod index;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Exit status when some input files failed and `--strict` was given.
+pub const EXIT_BAD_INPUT: u8 = 1;
+/// Exit status when the run could not complete (lake unwritable, bad arguments, missing ROOT).
+pub const EXIT_FATAL: u8 = 2;
+
+/// Turn motion-capture archives (BVH, glTF/GLB) into a queryable Parquet motion lake.
+///
+/// motionlake crawls directories of takes in parallel, decodes every BVH and glTF file, computes
+/// world joint positions by forward kinematics, and writes tables (sequences, skeletons, frames)
+/// that DuckDB, polars and pyarrow read by glob: DIR/<table>/*.parquet.
+#[derive(Debug, Parser)]
+#[command(name = "motionlake", version, about, long_about, propagate_version = true, max_term_width = 100)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Crawl ROOTs and write (or refresh) the lake's sequences, skeletons and frames tables.
+    Index(index::IndexArgs),
+}
+
+/// Runs one parsed command line.
+pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Index(args) => index::run(args),
+    }
+}

@@ -1,0 +1,721 @@
+//! The project's own BVH (Biovision Hierarchy) reader.
+//!
+//! Input: the bytes of one `.bvh` file. Output: one [`Take`] (skeleton + local transforms).
+//!
+//! What it reads, because real exporters write it:
+//! - any Euler order per joint; rotations compose in the listed order,
+//!   `local = T(t) · R(c1) · R(c2) · R(c3)`;
+//! - position channels on any joint, anywhere in the channel list: each *replaces* its component
+//!   of the joint's OFFSET (Blender's and bvhio's reading; Bandai Namco files need it, since their
+//!   child joints carry position channels equal to their OFFSETs);
+//! - `CHANNELS 0` joints, End Sites, several ROOTs;
+//! - tabs, CRLF or mixed line endings, a UTF-8 BOM, blank lines, frames wrapped over several lines
+//!   (values are read as one stream, so line breaks inside the motion carry no meaning);
+//! - numbers such as `1e-5`, `+3.2`, `.5`, `-.5`; joint names with `:` or spaces.
+//!
+//! What it rejects, with a [`DecodeError`] naming the line:
+//! empty, binary or gzip input; missing HIERARCHY or MOTION; unbalanced braces; unknown channel
+//! names; a CHANNELS count that disagrees with its names; words, NaN or infinity among the numbers;
+//! fewer values than declared; zero, negative or non-finite frame time; declared sizes over the
+//! [`Limits`] or larger than the remaining bytes could possibly hold (checked before allocating).
+//!
+//! Deliberate leniency: values or text after the last declared frame are ignored and reported in
+//! [`Take::warnings`]; many exporters end files with a stray partial line or an extra frame.
+//!
+//! The hierarchy is parsed with an explicit stack, never recursion, so depth cannot overflow.
+
+use glam::{Quat, Vec3};
+
+use super::{DecodeError, ErrorKind};
+use crate::limits::Limits;
+use crate::motion::{Channel, Joint, Motion, Skeleton, Take};
+
+/// Bytes inspected for NUL characters to recognise binary input.
+const SNIFF_BYTES: usize = 4096;
+/// No real joint has more channels than this; larger counts are garbage.
+const MAX_CHANNELS_PER_JOINT: u64 = 64;
+
+/// Decodes one BVH file.
+pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Take, DecodeError> {
+    if bytes.len() as u64 > limits.max_file_bytes {
+        return Err(DecodeError::new(
+            ErrorKind::Limit,
+            format!("file is {} bytes, over the limit of {} (max_file_bytes)", bytes.len(), limits.max_file_bytes),
+        ));
+    }
+    let text = sniff(bytes)?;
+    let mut lexer = Lexer { bytes: text, pos: 0 };
+    let (mut skeleton, layout) = parse_hierarchy(&mut lexer, limits)?;
+    let (frames, frame_time) = parse_motion_header(&mut lexer, layout.channel_count, limits)?;
+    let mut warnings = Vec::new();
+    let values = parse_values(&mut lexer, frames, &layout, &skeleton, &mut warnings)?;
+    if frames == 0 {
+        warnings.push("MOTION declares 0 frames".to_string());
+    }
+    let motion = build_motion(&skeleton, &layout, &values, frames, frame_time);
+    skeleton.joints.shrink_to_fit();
+    Ok(Take { clip: String::new(), skeleton, motion, warnings })
+}
+
+/// Rejects input that is not BVH text and strips a UTF-8 byte order mark.
+fn sniff(bytes: &[u8]) -> Result<&[u8], DecodeError> {
+    if bytes.starts_with(&[0x1f, 0x8b]) {
+        return Err(DecodeError::new(ErrorKind::NotThisFormat, "gzip-compressed data, not BVH text (decompress it first)"));
+    }
+    let head = &bytes[..bytes.len().min(SNIFF_BYTES)];
+    if head.contains(&0) {
+        return Err(DecodeError::new(ErrorKind::NotThisFormat, "binary data (NUL bytes), not BVH text"));
+    }
+    let text = bytes.strip_prefix(b"\xEF\xBB\xBF").unwrap_or(bytes);
+    if text.iter().all(|&b| is_space(b)) {
+        return Err(DecodeError::new(ErrorKind::Empty, "file is empty"));
+    }
+    Ok(text)
+}
+
+#[inline(always)]
+fn is_space(b: u8) -> bool {
+    matches!(b, b' ' | b'\t' | b'\n' | b'\r' | 0x0b | 0x0c)
+}
+
+/// A whitespace tokenizer that keeps byte offsets, so errors can name lines cheaply after the fact.
+struct Lexer<'a> {
+    bytes: &'a [u8],
+    pos: usize,
+}
+
+impl<'a> Lexer<'a> {
+    fn skip_space(&mut self) {
+        while self.pos < self.bytes.len() && is_space(self.bytes[self.pos]) {
+            self.pos += 1;
+        }
+    }
+
+    /// The next token and its start offset. Braces are tokens of their own even when glued to a word.
+    fn next(&mut self) -> Option<(&'a [u8], usize)> {
+        self.skip_space();
+        let start = self.pos;
+        let b = self.bytes;
+        if start >= b.len() {
+            return None;
+        }
+        if b[start] == b'{' || b[start] == b'}' {
+            self.pos += 1;
+            return Some((&b[start..start + 1], start));
+        }
+        while self.pos < b.len() && !is_space(b[self.pos]) && b[self.pos] != b'{' && b[self.pos] != b'}' {
+            self.pos += 1;
+        }
+        Some((&b[start..self.pos], start))
+    }
+
+    /// The rest of the current line (up to a brace), trimmed: joint names may contain spaces.
+    fn rest_of_line(&mut self) -> (&'a [u8], usize) {
+        let b = self.bytes;
+        while self.pos < b.len() && matches!(b[self.pos], b' ' | b'\t') {
+            self.pos += 1;
+        }
+        let start = self.pos;
+        while self.pos < b.len() && !matches!(b[self.pos], b'\n' | b'\r' | b'{' | b'}') {
+            self.pos += 1;
+        }
+        let mut end = self.pos;
+        while end > start && is_space(b[end - 1]) {
+            end -= 1;
+        }
+        (&b[start..end], start)
+    }
+
+    /// 1-based line number of a byte offset.
+    fn line_of(&self, offset: usize) -> usize {
+        let end = offset.min(self.bytes.len());
+        1 + self.bytes[..end].iter().filter(|&&b| b == b'\n').count()
+    }
+
+    fn err(&self, kind: ErrorKind, offset: usize, message: impl Into<String>) -> DecodeError {
+        DecodeError::at_line(kind, self.line_of(offset), message)
+    }
+
+    fn eof_err(&self, message: impl Into<String>) -> DecodeError {
+        self.err(ErrorKind::Syntax, self.bytes.len(), message)
+    }
+}
+
+/// Where each joint's values sit in a frame, precomputed once so the per-frame loop only indexes.
+struct ChannelLayout {
+    channel_count: usize,
+    /// Per joint: value index of the x, y, z position channel, if any.
+    position: Vec<[Option<u32>; 3]>,
+    /// Per joint: range into `rotation_channels`.
+    rotation_span: Vec<(u32, u32)>,
+    /// (value index, axis) for every rotation channel, joints in order, channels in listed order.
+    rotation_channels: Vec<(u32, u8)>,
+}
+
+fn lossy(token: &[u8]) -> String {
+    let s = String::from_utf8_lossy(&token[..token.len().min(80)]).into_owned();
+    if token.len() > 80 {
+        format!("{s}…")
+    } else {
+        s
+    }
+}
+
+fn parse_f64_token(lexer: &Lexer, token: &[u8], offset: usize, what: &str) -> Result<f64, DecodeError> {
+    let value = std::str::from_utf8(token).ok().and_then(|s| s.parse::<f64>().ok());
+    match value {
+        Some(v) if v.is_finite() => Ok(v),
+        _ => Err(lexer.err(ErrorKind::BadNumber, offset, format!("{what}: expected a finite number, found '{}'", lossy(token)))),
+    }
+}
+
+/// One entry of the open-block stack.
+enum Open {
+    Joint(usize),
+    EndSite(usize),
+}
+
+fn parse_hierarchy(lexer: &mut Lexer, limits: &Limits) -> Result<(Skeleton, ChannelLayout), DecodeError> {
+    match lexer.next() {
+        Some((b"HIERARCHY", _)) => {}
+        Some((t, at)) => {
+            return Err(lexer.err(ErrorKind::Syntax, at, format!("expected HIERARCHY at the start of the file, found '{}'", lossy(t))))
+        }
+        None => return Err(DecodeError::new(ErrorKind::Empty, "file is empty")),
+    }
+    let mut joints: Vec<Joint> = Vec::new();
+    let mut has_offset: Vec<bool> = Vec::new();
+    let mut stack: Vec<Open> = Vec::new();
+    // A ROOT/JOINT/End Site header waits for its `{`.
+    let mut pending: Option<Open> = None;
+    let mut channel_total: u64 = 0;
+    loop {
+        let Some((token, at)) = lexer.next() else {
+            return Err(lexer.eof_err(if joints.is_empty() {
+                "file ends inside HIERARCHY before any ROOT".to_string()
+            } else {
+                format!("file ends inside HIERARCHY ({} unclosed braces, no MOTION section)", stack.len())
+            }));
+        };
+        if pending.is_some() && token != b"{" {
+            return Err(lexer.err(ErrorKind::Syntax, at, format!("expected '{{' after the joint header, found '{}'", lossy(token))));
+        }
+        match token {
+            b"ROOT" | b"JOINT" => {
+                let is_root = token == b"ROOT";
+                let parent = match stack.last() {
+                    None if is_root => None,
+                    Some(Open::Joint(p)) if !is_root => Some(*p),
+                    Some(Open::EndSite(_)) => {
+                        return Err(lexer.err(ErrorKind::Syntax, at, "a joint cannot be declared inside an End Site"))
+                    }
+                    None => return Err(lexer.err(ErrorKind::Syntax, at, "JOINT outside any ROOT (missing ROOT or too many '}')")),
+                    Some(Open::Joint(_)) => {
+                        return Err(lexer.err(ErrorKind::Syntax, at, "ROOT inside another joint (missing '}')"))
+                    }
+                };
+                let (name, name_at) = lexer.rest_of_line();
+                if name.is_empty() {
+                    return Err(lexer.err(ErrorKind::Syntax, name_at, "joint without a name"));
+                }
+                if joints.len() as u64 >= limits.max_joints {
+                    return Err(lexer.err(
+                        ErrorKind::Limit,
+                        at,
+                        format!("more than {} joints (max_joints)", limits.max_joints),
+                    ));
+                }
+                let name = String::from_utf8(name.to_vec())
+                    .map_err(|_| lexer.err(ErrorKind::Syntax, name_at, "joint name is not valid UTF-8"))?;
+                joints.push(Joint { name, parent, offset: [0.0; 3], end_site: None, channels: Vec::new() });
+                has_offset.push(false);
+                pending = Some(Open::Joint(joints.len() - 1));
+            }
+            b"End" => {
+                match lexer.next() {
+                    Some((b"Site", _)) => {}
+                    Some((t, a)) => return Err(lexer.err(ErrorKind::Syntax, a, format!("expected 'Site' after 'End', found '{}'", lossy(t)))),
+                    None => return Err(lexer.eof_err("file ends after 'End'")),
+                }
+                match stack.last() {
+                    Some(Open::Joint(p)) => pending = Some(Open::EndSite(*p)),
+                    _ => return Err(lexer.err(ErrorKind::Syntax, at, "End Site outside a joint")),
+                }
+            }
+            b"{" => match pending.take() {
+                Some(open) => stack.push(open),
+                None => return Err(lexer.err(ErrorKind::Syntax, at, "unexpected '{' (no ROOT, JOINT or End Site before it)")),
+            },
+            b"}" => {
+                if stack.pop().is_none() {
+                    return Err(lexer.err(ErrorKind::Syntax, at, "unbalanced '}' in HIERARCHY"));
+                }
+            }
+            b"OFFSET" => {
+                let mut v = [0.0f64; 3];
+                for (axis, slot) in v.iter_mut().enumerate() {
+                    let (t, a) = lexer.next().ok_or_else(|| lexer.eof_err("file ends inside OFFSET"))?;
+                    *slot = parse_f64_token(lexer, t, a, &format!("OFFSET {}", ["x", "y", "z"][axis]))?;
+                }
+                match stack.last() {
+                    Some(Open::Joint(j)) => {
+                        if has_offset[*j] {
+                            return Err(lexer.err(ErrorKind::Syntax, at, format!("joint '{}' has two OFFSETs", joints[*j].name)));
+                        }
+                        has_offset[*j] = true;
+                        joints[*j].offset = v;
+                    }
+                    Some(Open::EndSite(j)) => joints[*j].end_site = Some(v),
+                    None => return Err(lexer.err(ErrorKind::Syntax, at, "OFFSET outside a joint")),
+                }
+            }
+            b"CHANNELS" => {
+                let Some(Open::Joint(j)) = stack.last() else {
+                    return Err(lexer.err(ErrorKind::Syntax, at, "CHANNELS outside a joint"));
+                };
+                let j = *j;
+                if !joints[j].channels.is_empty() {
+                    return Err(lexer.err(ErrorKind::Syntax, at, format!("joint '{}' has two CHANNELS lines", joints[j].name)));
+                }
+                let (t, a) = lexer.next().ok_or_else(|| lexer.eof_err("file ends inside CHANNELS"))?;
+                let count: u64 = std::str::from_utf8(t)
+                    .ok()
+                    .and_then(|s| s.parse().ok())
+                    .ok_or_else(|| lexer.err(ErrorKind::Syntax, a, format!("CHANNELS count must be a whole number, found '{}'", lossy(t))))?;
+                if count > MAX_CHANNELS_PER_JOINT {
+                    return Err(lexer.err(ErrorKind::Limit, a, format!("CHANNELS {count} on joint '{}' is absurd", joints[j].name)));
+                }
+                channel_total += count;
+                if channel_total > limits.max_channels {
+                    return Err(lexer.err(ErrorKind::Limit, a, format!("more than {} channels in total (max_channels)", limits.max_channels)));
+                }
+                let mut channels = Vec::with_capacity(count as usize);
+                for listed in 0..count {
+                    let Some((t, a)) = lexer.next() else {
+                        return Err(lexer.eof_err("file ends inside CHANNELS"));
+                    };
+                    match std::str::from_utf8(t).ok().and_then(Channel::from_name) {
+                        Some(c) => channels.push(c),
+                        None if is_keyword(t) => {
+                            return Err(lexer.err(
+                                ErrorKind::Syntax,
+                                a,
+                                format!("CHANNELS declares {count} channels for '{}' but lists {listed}", joints[j].name),
+                            ))
+                        }
+                        None => return Err(lexer.err(ErrorKind::Syntax, a, format!("unknown channel name '{}'", lossy(t)))),
+                    }
+                }
+                // One name too many means the count is wrong; say so instead of a confusing error later.
+                let save = lexer.pos;
+                if let Some((t, a)) = lexer.next() {
+                    if std::str::from_utf8(t).ok().and_then(Channel::from_name).is_some() {
+                        return Err(lexer.err(
+                            ErrorKind::Syntax,
+                            a,
+                            format!("CHANNELS declares {count} channels for '{}' but lists more", joints[j].name),
+                        ));
+                    }
+                }
+                lexer.pos = save;
+                joints[j].channels = channels;
+            }
+            b"MOTION" => {
+                if !stack.is_empty() || joints.is_empty() {
+                    let msg = if joints.is_empty() { "MOTION before any ROOT".to_string() } else { format!("MOTION with {} unclosed braces in HIERARCHY", stack.len()) };
+                    return Err(lexer.err(ErrorKind::Syntax, at, msg));
+                }
+                break;
+            }
+            other => {
+                return Err(lexer.err(ErrorKind::Syntax, at, format!("unexpected '{}' in HIERARCHY", lossy(other))));
+            }
+        }
+    }
+    if let Some(j) = has_offset.iter().position(|h| !h) {
+        return Err(DecodeError::new(ErrorKind::Syntax, format!("joint '{}' has no OFFSET", joints[j].name)));
+    }
+    let layout = channel_layout(&joints);
+    Ok((Skeleton { joints }, layout))
+}
+
+fn is_keyword(t: &[u8]) -> bool {
+    matches!(t, b"JOINT" | b"ROOT" | b"End" | b"OFFSET" | b"CHANNELS" | b"MOTION" | b"{" | b"}")
+}
+
+fn channel_layout(joints: &[Joint]) -> ChannelLayout {
+    let mut position = Vec::with_capacity(joints.len());
+    let mut rotation_span = Vec::with_capacity(joints.len());
+    let mut rotation_channels = Vec::new();
+    let mut index = 0u32;
+    for joint in joints {
+        let mut pos = [None; 3];
+        let start = rotation_channels.len() as u32;
+        for c in &joint.channels {
+            if c.is_position() {
+                pos[c.axis()] = Some(index);
+            } else {
+                rotation_channels.push((index, c.axis() as u8));
+            }
+            index += 1;
+        }
+        position.push(pos);
+        rotation_span.push((start, rotation_channels.len() as u32));
+    }
+    ChannelLayout { channel_count: index as usize, position, rotation_span, rotation_channels }
+}
+
+fn parse_motion_header(lexer: &mut Lexer, channels: usize, limits: &Limits) -> Result<(usize, f64), DecodeError> {
+    // `Frames:` and `Frame Time:` may also be written with a space before the colon.
+    let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after MOTION (no 'Frames:' line)"))?;
+    match t {
+        b"Frames:" => {}
+        b"Frames" => expect(lexer, b":", "after 'Frames'")?,
+        _ => return Err(lexer.err(ErrorKind::Syntax, at, format!("expected 'Frames:' after MOTION, found '{}'", lossy(t)))),
+    }
+    let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after 'Frames:'"))?;
+    let declared: u64 = std::str::from_utf8(t).ok().and_then(|s| s.parse().ok()).ok_or_else(|| {
+        lexer.err(ErrorKind::Syntax, at, format!("frame count must be a whole number ≥ 0, found '{}'", lossy(t)))
+    })?;
+    if declared > limits.max_frames {
+        return Err(lexer.err(ErrorKind::Limit, at, format!("declares {declared} frames, over the limit of {} (max_frames)", limits.max_frames)));
+    }
+    let values = declared.saturating_mul(channels as u64);
+    if values > limits.max_values {
+        return Err(lexer.err(
+            ErrorKind::Limit,
+            at,
+            format!("declares {declared} frames × {channels} channels = {values} values, over the limit of {} (max_values)", limits.max_values),
+        ));
+    }
+    let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends before 'Frame Time:'"))?;
+    if t != b"Frame" {
+        return Err(lexer.err(ErrorKind::Syntax, at, format!("expected 'Frame Time:', found '{}'", lossy(t))));
+    }
+    let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends inside 'Frame Time:'"))?;
+    match t {
+        b"Time:" => {}
+        b"Time" => expect(lexer, b":", "after 'Frame Time'")?,
+        _ => return Err(lexer.err(ErrorKind::Syntax, at, format!("expected 'Frame Time:', found 'Frame {}'", lossy(t)))),
+    }
+    let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after 'Frame Time:'"))?;
+    let frame_time = parse_f64_token(lexer, t, at, "Frame Time")?;
+    if frame_time <= 0.0 {
+        return Err(lexer.err(ErrorKind::BadNumber, at, format!("Frame Time must be positive, found {frame_time}")));
+    }
+    // Every value needs at least one digit and one separator: a cheap, exact bound on what can follow.
+    let remaining = (lexer.bytes.len() - lexer.pos) as u64;
+    if values > remaining / 2 + 1 {
+        return Err(lexer.err(
+            ErrorKind::BadNumber,
+            at,
+            format!("declares {declared} frames × {channels} channels = {values} values, but only {remaining} bytes follow"),
+        ));
+    }
+    Ok((declared as usize, frame_time))
+}
+
+fn expect(lexer: &mut Lexer, want: &[u8], context: &str) -> Result<(), DecodeError> {
+    match lexer.next() {
+        Some((t, _)) if t == want => Ok(()),
+        Some((t, a)) => Err(lexer.err(ErrorKind::Syntax, a, format!("expected '{}' {context}, found '{}'", lossy(want), lossy(t)))),
+        None => Err(lexer.eof_err(format!("file ends {context}"))),
+    }
+}
+
+fn parse_values(
+    lexer: &mut Lexer,
+    frames: usize,
+    layout: &ChannelLayout,
+    skeleton: &Skeleton,
+    warnings: &mut Vec<String>,
+) -> Result<Vec<f32>, DecodeError> {
+    let total = frames * layout.channel_count;
+    let mut values = Vec::with_capacity(total);
+    let b = lexer.bytes;
+    let mut i = lexer.pos;
+    while values.len() < total {
+        while i < b.len() && is_space(b[i]) {
+            i += 1;
+        }
+        if i >= b.len() {
+            let got = values.len();
+            return Err(lexer.err(
+                ErrorKind::BadNumber,
+                b.len(),
+                format!(
+                    "file ends after {got} of {total} motion values (frame {} of {frames}); fewer values than declared",
+                    got / layout.channel_count.max(1)
+                ),
+            ));
+        }
+        match parse_number(b, i) {
+            Some((v, end)) => {
+                values.push(v);
+                i = end;
+            }
+            None => {
+                let mut end = i;
+                while end < b.len() && !is_space(b[end]) {
+                    end += 1;
+                }
+                let n = values.len();
+                let channel = n % layout.channel_count;
+                return Err(lexer.err(
+                    ErrorKind::BadNumber,
+                    i,
+                    format!(
+                        "expected a finite number for frame {}, channel {channel} ({}), found '{}'",
+                        n / layout.channel_count,
+                        channel_owner(skeleton, channel),
+                        lossy(&b[i..end])
+                    ),
+                ));
+            }
+        }
+    }
+    lexer.pos = i;
+    let mut extra_numbers = 0usize;
+    let mut extra_text = false;
+    while let Some((t, _)) = lexer.next() {
+        if parse_number(t, 0).is_some() {
+            extra_numbers += 1;
+        } else {
+            extra_text = true;
+            break;
+        }
+    }
+    if extra_numbers > 0 {
+        warnings.push(format!("{extra_numbers} values after the last declared frame were ignored"));
+    }
+    if extra_text {
+        warnings.push("text after the motion data was ignored".to_string());
+    }
+    Ok(values)
+}
+
+/// "joint Name, Zrotation" for the value at `channel` within a frame, for error messages.
+fn channel_owner(skeleton: &Skeleton, mut channel: usize) -> String {
+    for joint in &skeleton.joints {
+        if channel < joint.channels.len() {
+            return format!("joint '{}', {}", joint.name, joint.channels[channel].name());
+        }
+        channel -= joint.channels.len();
+    }
+    "unknown joint".to_string()
+}
+
+const POW10: [f64; 23] = [
+    1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15, 1e16, 1e17, 1e18, 1e19, 1e20,
+    1e21, 1e22,
+];
+
+/// Parses one decimal number starting at `start`, which must be followed by whitespace or the end.
+///
+/// Up to 15 significant digits and |exponent| ≤ 22 take the exact fast path (one f64 multiply or
+/// divide of exactly representable operands); anything else falls back to the standard library.
+/// Returns `None` for anything that is not a finite number.
+#[inline]
+fn parse_number(b: &[u8], start: usize) -> Option<(f32, usize)> {
+    let mut i = start;
+    let neg = match b.get(i) {
+        Some(b'-') => {
+            i += 1;
+            true
+        }
+        Some(b'+') => {
+            i += 1;
+            false
+        }
+        _ => false,
+    };
+    let mut mantissa: u64 = 0;
+    let mut significant = 0u32;
+    let mut exponent: i32 = 0;
+    let mut digits = 0u32;
+    let mut exact = true;
+    while let Some(&c) = b.get(i) {
+        let d = c.wrapping_sub(b'0');
+        if d > 9 {
+            break;
+        }
+        if significant < 19 {
+            mantissa = mantissa * 10 + d as u64;
+            significant += (mantissa != 0) as u32;
+        } else {
+            exponent += 1;
+            exact = false;
+        }
+        digits += 1;
+        i += 1;
+    }
+    if b.get(i) == Some(&b'.') {
+        i += 1;
+        while let Some(&c) = b.get(i) {
+            let d = c.wrapping_sub(b'0');
+            if d > 9 {
+                break;
+            }
+            if significant < 19 {
+                mantissa = mantissa * 10 + d as u64;
+                significant += (mantissa != 0) as u32;
+                exponent -= 1;
+            } else {
+                exact = false;
+            }
+            digits += 1;
+            i += 1;
+        }
+    }
+    if digits == 0 {
+        return None;
+    }
+    if matches!(b.get(i), Some(b'e' | b'E')) {
+        i += 1;
+        let eneg = match b.get(i) {
+            Some(b'-') => {
+                i += 1;
+                true
+            }
+            Some(b'+') => {
+                i += 1;
+                false
+            }
+            _ => false,
+        };
+        let mut e: i32 = 0;
+        let mut edigits = 0;
+        while let Some(&c) = b.get(i) {
+            let d = c.wrapping_sub(b'0');
+            if d > 9 {
+                break;
+            }
+            e = (e * 10 + d as i32).min(100_000);
+            edigits += 1;
+            i += 1;
+        }
+        if edigits == 0 {
+            return None;
+        }
+        exponent += if eneg { -e } else { e };
+    }
+    if let Some(&c) = b.get(i) {
+        if !is_space(c) {
+            return None;
+        }
+    }
+    let value = if exact && significant <= 15 && exponent.unsigned_abs() <= 22 {
+        let m = mantissa as f64;
+        let v = if exponent < 0 { m / POW10[(-exponent) as usize] } else { m * POW10[exponent as usize] };
+        if neg {
+            -v
+        } else {
+            v
+        }
+    } else {
+        std::str::from_utf8(&b[start..i]).ok()?.parse::<f64>().ok()?
+    };
+    let v = value as f32;
+    v.is_finite().then_some((v, i))
+}
+
+/// sin and cos of `x` radians, accurate to about 1 ulp of f32 for |x| up to a few thousand turns.
+///
+/// libm's `sinf` and `cosf` dominate decoding time otherwise; this is a Cody–Waite reduction to
+/// [-π/4, π/4] and two minimax polynomials.
+#[inline]
+fn sin_cos(x: f32) -> (f32, f32) {
+    if !(x.abs() < 1.0e5) {
+        return x.sin_cos();
+    }
+    const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
+    const PIO2_HI: f32 = 1.570_796_3;
+    const PIO2_LO: f32 = -4.371_139e-8;
+    let k = (x * FRAC_2_PI).round();
+    let r = (x - k * PIO2_HI) - k * PIO2_LO;
+    let r2 = r * r;
+    let s = r + r * r2 * (-1.666_665_5e-1 + r2 * (8.332_161e-3 + r2 * -1.951_529_6e-4));
+    let c = 1.0 - 0.5 * r2 + r2 * r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5));
+    match (k as i32) & 3 {
+        0 => (s, c),
+        1 => (c, -s),
+        2 => (-s, -c),
+        _ => (-c, s),
+    }
+}
+
+/// The rotation of `degrees` about one axis, as a quaternion.
+#[inline]
+fn axis_rotation(axis: u8, degrees: f32) -> Quat {
+    let (s, c) = sin_cos(degrees * (std::f32::consts::PI / 360.0));
+    match axis {
+        0 => Quat::from_xyzw(s, 0.0, 0.0, c),
+        1 => Quat::from_xyzw(0.0, s, 0.0, c),
+        _ => Quat::from_xyzw(0.0, 0.0, s, c),
+    }
+}
+
+fn build_motion(skeleton: &Skeleton, layout: &ChannelLayout, values: &[f32], frames: usize, frame_time: f64) -> Motion {
+    let joints = skeleton.len();
+    let offsets: Vec<Vec3> = skeleton.joints.iter().map(|j| Vec3::new(j.offset[0] as f32, j.offset[1] as f32, j.offset[2] as f32)).collect();
+    let mut translations = Vec::with_capacity(frames * joints);
+    let mut rotations = Vec::with_capacity(frames * joints);
+    let stride = layout.channel_count;
+    for f in 0..frames {
+        let frame = &values[f * stride..(f + 1) * stride];
+        for j in 0..joints {
+            let mut t = offsets[j];
+            for (axis, slot) in layout.position[j].iter().enumerate() {
+                if let Some(i) = slot {
+                    t[axis] = frame[*i as usize];
+                }
+            }
+            let (start, end) = layout.rotation_span[j];
+            let mut q = Quat::IDENTITY;
+            for &(i, axis) in &layout.rotation_channels[start as usize..end as usize] {
+                q *= axis_rotation(axis, frame[i as usize]);
+            }
+            translations.push(t);
+            rotations.push(q);
+        }
+    }
+    Motion { fps: 1.0 / frame_time, joint_count: joints, translations, rotations, scales: Vec::new() }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn numbers_in_every_spelling() {
+        for (text, want) in [
+            ("1e-5", 1e-5f32),
+            ("+3.2", 3.2),
+            (".5", 0.5),
+            ("-.5", -0.5),
+            ("-0", 0.0),
+            ("12345678901234567890", 1.234_567_9e19),
+            ("0.0000000000000000000000001", 1e-25),
+            ("3.", 3.0),
+            ("-5.4029", -5.4029),
+        ] {
+            let (v, end) = parse_number(text.as_bytes(), 0).unwrap_or_else(|| panic!("{text} did not parse"));
+            assert_eq!(end, text.len());
+            assert!((v - want).abs() <= want.abs() * 1e-6, "{text}: {v} != {want}");
+        }
+        for bad in ["nan", "NaN", "inf", "-", ".", "1e", "1.2.3", "12abc", "1e99999", "--1"] {
+            assert!(parse_number(bad.as_bytes(), 0).is_none(), "{bad} should be rejected");
+        }
+    }
+
+    #[test]
+    fn fast_sin_cos_matches_std() {
+        let mut x = -800.0f32;
+        while x < 800.0 {
+            let (s, c) = sin_cos(x);
+            let (rs, rc) = x.sin_cos();
+            assert!((s - rs).abs() < 2e-6 && (c - rc).abs() < 2e-6, "x = {x}");
+            x += 0.0137;
+        }
+    }
+}

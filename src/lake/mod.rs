@@ -1,0 +1,350 @@
+//! The lake: a directory of Parquet tables, published atomically.
+//!
+//! Layout (the contract other tools rely on):
+//! ```text
+//! DIR/<table>/*.parquet                      every table, readable by glob (DuckDB, pyarrow, polars)
+//! DIR/<table>  ->  .lake/snapshots/<run>/<table>   each table directory is a symlink to a snapshot
+//! DIR/.lake/CURRENT                          the run id of the last published snapshot
+//! ```
+//! A run writes its part files into a fresh snapshot directory nobody reads yet, each file under a
+//! temporary name renamed when complete. Publishing swaps each table's symlink with one `rename`,
+//! which is atomic: a reader sees the old table or the new one, never half of either. A crash
+//! before the swap leaves the previous lake untouched; the orphaned snapshot is removed by the
+//! next run.
+//!
+//! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
+//! (zstd) plus the published symlinks.
+
+pub mod schema;
+pub mod tables;
+
+use std::fs::{self, File};
+use std::io;
+use std::path::{Path, PathBuf};
+
+use arrow_array::RecordBatch;
+use arrow_schema::SchemaRef;
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::schema::types::ColumnPath;
+
+pub use schema::TableSchema;
+
+/// Hidden directory inside the lake that holds snapshots and bookkeeping.
+pub const META_DIR: &str = ".lake";
+/// Marker present in a snapshot directory while its run is still writing; holds the writer's pid.
+const INCOMPLETE: &str = ".incomplete";
+
+/// What can go wrong writing the lake. Any of these makes the run fail (exit status non-zero).
+#[derive(Debug, thiserror::Error)]
+pub enum LakeError {
+    /// A filesystem operation failed.
+    #[error("{op} {path}: {source}")]
+    Io {
+        /// What was being done.
+        op: &'static str,
+        /// The path it was done to.
+        path: PathBuf,
+        /// The OS error.
+        source: io::Error,
+    },
+    /// Encoding a Parquet file failed.
+    #[error("writing {path}: {source}")]
+    Parquet {
+        /// The part file.
+        path: PathBuf,
+        /// The encoder's error.
+        source: parquet::errors::ParquetError,
+    },
+    /// A table path exists but is not one of ours (a plain directory or file).
+    #[error("{0} exists and is not a motionlake table link; move it away or choose another --lake")]
+    NotOurs(PathBuf),
+    /// A batch does not match the table's schema (a bug, reported instead of writing bad files).
+    #[error("batch for table '{table}' does not match schemas/{table}.toml")]
+    SchemaMismatch {
+        /// The table.
+        table: String,
+    },
+}
+
+fn io_err<'a>(op: &'static str, path: &'a Path) -> impl FnOnce(io::Error) -> LakeError + 'a {
+    move |source| LakeError::Io { op, path: path.to_path_buf(), source }
+}
+
+/// A lake directory.
+#[derive(Debug, Clone)]
+pub struct Lake {
+    root: PathBuf,
+}
+
+impl Lake {
+    /// Opens (creating if needed) the lake at `root`.
+    pub fn open(root: &Path) -> Result<Lake, LakeError> {
+        let meta = root.join(META_DIR).join("snapshots");
+        fs::create_dir_all(&meta).map_err(io_err("creating", &meta))?;
+        Ok(Lake { root: root.to_path_buf() })
+    }
+
+    /// The lake directory.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The directory of a table, as readers glob it (`<root>/<table>`).
+    pub fn table_dir(&self, table: &str) -> PathBuf {
+        self.root.join(table)
+    }
+
+    /// Part files currently published for a table, sorted by name.
+    pub fn table_files(&self, table: &str) -> Result<Vec<PathBuf>, LakeError> {
+        let dir = self.table_dir(table);
+        if !dir.exists() {
+            return Ok(Vec::new());
+        }
+        let mut files: Vec<PathBuf> = fs::read_dir(&dir)
+            .map_err(io_err("listing", &dir))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
+            .collect();
+        files.sort();
+        Ok(files)
+    }
+
+    /// Starts a snapshot for `run_id` that will replace `tables` when published.
+    pub fn begin_snapshot(&self, run_id: &str, tables: &[&str]) -> Result<Snapshot, LakeError> {
+        for table in tables {
+            let link = self.table_dir(table);
+            if let Ok(meta) = fs::symlink_metadata(&link) {
+                if !meta.file_type().is_symlink() {
+                    return Err(LakeError::NotOurs(link));
+                }
+            }
+        }
+        let dir = self.root.join(META_DIR).join("snapshots").join(run_id);
+        fs::create_dir_all(&dir).map_err(io_err("creating", &dir))?;
+        let marker = dir.join(INCOMPLETE);
+        fs::write(&marker, std::process::id().to_string()).map_err(io_err("writing", &marker))?;
+        for table in tables {
+            let t = dir.join(table);
+            fs::create_dir_all(&t).map_err(io_err("creating", &t))?;
+        }
+        Ok(Snapshot {
+            lake: self.clone(),
+            run_id: run_id.to_string(),
+            dir,
+            tables: tables.iter().map(|t| t.to_string()).collect(),
+        })
+    }
+
+    /// Removes snapshots no table links to, skipping those a live process is still writing.
+    pub fn collect_garbage(&self) -> Result<usize, LakeError> {
+        let snapshots = self.root.join(META_DIR).join("snapshots");
+        let mut live = std::collections::HashSet::new();
+        for entry in fs::read_dir(&self.root).map_err(io_err("listing", &self.root))?.flatten() {
+            if let Ok(target) = fs::read_link(entry.path()) {
+                if let Some(run) = target.parent().and_then(|p| p.file_name()) {
+                    live.insert(run.to_os_string());
+                }
+            }
+        }
+        let mut removed = 0;
+        for entry in fs::read_dir(&snapshots).map_err(io_err("listing", &snapshots))?.flatten() {
+            if live.contains(&entry.file_name()) {
+                continue;
+            }
+            let marker = entry.path().join(INCOMPLETE);
+            if let Ok(pid) = fs::read_to_string(&marker) {
+                if process_alive(pid.trim()) {
+                    continue;
+                }
+            }
+            fs::remove_dir_all(entry.path()).map_err(io_err("removing", &entry.path()))?;
+            removed += 1;
+        }
+        Ok(removed)
+    }
+}
+
+fn process_alive(pid: &str) -> bool {
+    !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()) && Path::new("/proc").join(pid).exists()
+}
+
+/// A set of tables being written by one run, invisible until [`Snapshot::publish`].
+#[derive(Debug)]
+pub struct Snapshot {
+    lake: Lake,
+    run_id: String,
+    dir: PathBuf,
+    tables: Vec<String>,
+}
+
+impl Snapshot {
+    /// The run this snapshot belongs to.
+    pub fn run_id(&self) -> &str {
+        &self.run_id
+    }
+
+    /// A writer of part files for one table; `tag` keeps concurrent writers' file names apart.
+    pub fn writer(&self, schema: &TableSchema, tag: &str) -> PartWriter {
+        PartWriter::new(schema, self.dir.join(&schema.name), format!("{}-{tag}", self.run_id))
+    }
+
+    /// Makes every table of this snapshot visible, one atomic rename per table, then drops old snapshots.
+    pub fn publish(self) -> Result<(), LakeError> {
+        sync_dir(&self.dir)?;
+        for table in &self.tables {
+            sync_dir(&self.dir.join(table))?;
+        }
+        let marker = self.dir.join(INCOMPLETE);
+        fs::remove_file(&marker).map_err(io_err("removing", &marker))?;
+        for table in &self.tables {
+            let target = Path::new(META_DIR).join("snapshots").join(&self.run_id).join(table);
+            let tmp = self.lake.root.join(format!(".{table}.{}.link", self.run_id));
+            let _ = fs::remove_file(&tmp);
+            std::os::unix::fs::symlink(&target, &tmp).map_err(io_err("linking", &tmp))?;
+            let link = self.lake.table_dir(table);
+            fs::rename(&tmp, &link).map_err(io_err("publishing", &link))?;
+        }
+        let current = self.lake.root.join(META_DIR).join("CURRENT");
+        write_atomic(&current, self.run_id.as_bytes())?;
+        sync_dir(&self.lake.root)?;
+        self.lake.collect_garbage()?;
+        Ok(())
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LakeError> {
+    let tmp = path.with_extension("tmp");
+    fs::write(&tmp, bytes).map_err(io_err("writing", &tmp))?;
+    File::open(&tmp).and_then(|f| f.sync_all()).map_err(io_err("syncing", &tmp))?;
+    fs::rename(&tmp, path).map_err(io_err("renaming", path))
+}
+
+fn sync_dir(dir: &Path) -> Result<(), LakeError> {
+    File::open(dir).and_then(|f| f.sync_all()).map_err(io_err("syncing", dir))
+}
+
+/// Rows per part file before a writer starts the next one.
+const ROWS_PER_FILE: usize = 4 << 20;
+/// Rows per Parquet row group.
+const ROWS_PER_GROUP: usize = 64 << 10;
+
+/// Writes one table's rows into numbered part files, each renamed into place when complete.
+pub struct PartWriter {
+    table: String,
+    schema: SchemaRef,
+    dir: PathBuf,
+    prefix: String,
+    next_part: u32,
+    current: Option<OpenPart>,
+    files: Vec<PathBuf>,
+    rows: u64,
+    props: WriterProperties,
+}
+
+struct OpenPart {
+    writer: ArrowWriter<File>,
+    file: File,
+    tmp: PathBuf,
+    dest: PathBuf,
+    rows: usize,
+}
+
+/// Writer settings for every table: zstd, dictionaries only where values repeat.
+fn writer_properties(schema: &TableSchema) -> WriterProperties {
+    let mut props = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::default()))
+        .set_max_row_group_row_count(Some(ROWS_PER_GROUP))
+        .set_created_by(format!("motionlake {}", env!("CARGO_PKG_VERSION")))
+        .set_dictionary_enabled(false);
+    for column in &schema.columns {
+        let path = ColumnPath::from(column.name.as_str());
+        if column.type_name == "utf8" {
+            props = props.set_column_dictionary_enabled(path, true);
+        } else if column.type_name.starts_with("list<") {
+            // Min/max of a list of joint positions answers no query; skip the cost.
+            props = props.set_column_statistics_enabled(
+                ColumnPath::new(vec![column.name.clone(), "list".into(), "item".into()]),
+                EnabledStatistics::None,
+            );
+        }
+    }
+    props.build()
+}
+
+impl PartWriter {
+    fn new(schema: &TableSchema, dir: PathBuf, prefix: String) -> PartWriter {
+        PartWriter {
+            table: schema.name.clone(),
+            schema: schema.arrow(),
+            dir,
+            prefix,
+            next_part: 0,
+            current: None,
+            files: Vec::new(),
+            rows: 0,
+            props: writer_properties(schema),
+        }
+    }
+
+    /// The Arrow schema batches must have.
+    pub fn schema(&self) -> &SchemaRef {
+        &self.schema
+    }
+
+    /// Appends a batch, starting a new part file when the current one is full.
+    pub fn write(&mut self, batch: &RecordBatch) -> Result<(), LakeError> {
+        if batch.num_rows() == 0 {
+            return Ok(());
+        }
+        if batch.schema() != self.schema {
+            return Err(LakeError::SchemaMismatch { table: self.table.clone() });
+        }
+        if self.current.is_none() {
+            self.current = Some(self.open_part()?);
+        }
+        let full = match self.current.as_mut() {
+            Some(part) => {
+                part.writer.write(batch).map_err(|source| LakeError::Parquet { path: part.tmp.clone(), source })?;
+                part.rows += batch.num_rows();
+                part.rows >= ROWS_PER_FILE
+            }
+            None => false,
+        };
+        self.rows += batch.num_rows() as u64;
+        if full {
+            self.close_part()?;
+        }
+        Ok(())
+    }
+
+    fn open_part(&mut self) -> Result<OpenPart, LakeError> {
+        let name = format!("part-{}-{:05}.parquet", self.prefix, self.next_part);
+        self.next_part += 1;
+        let dest = self.dir.join(&name);
+        let tmp = self.dir.join(format!(".{name}.tmp"));
+        let file = File::create(&tmp).map_err(io_err("creating", &tmp))?;
+        let clone = file.try_clone().map_err(io_err("opening", &tmp))?;
+        let writer = ArrowWriter::try_new(clone, self.schema.clone(), Some(self.props.clone()))
+            .map_err(|source| LakeError::Parquet { path: tmp.clone(), source })?;
+        Ok(OpenPart { writer, file, tmp, dest, rows: 0 })
+    }
+
+    fn close_part(&mut self) -> Result<(), LakeError> {
+        if let Some(part) = self.current.take() {
+            part.writer.close().map_err(|source| LakeError::Parquet { path: part.tmp.clone(), source })?;
+            part.file.sync_all().map_err(io_err("syncing", &part.tmp))?;
+            fs::rename(&part.tmp, &part.dest).map_err(io_err("renaming", &part.dest))?;
+            self.files.push(part.dest);
+        }
+        Ok(())
+    }
+
+    /// Closes the last part file; returns the files written and the row count.
+    pub fn finish(mut self) -> Result<(Vec<PathBuf>, u64), LakeError> {
+        self.close_part()?;
+        Ok((std::mem::take(&mut self.files), self.rows))
+    }
+}

@@ -1,0 +1,38 @@
+//! Resource limits, checked before anything is allocated.
+//!
+//! Every decoder bounds what a file *declares* (frames, channels, joints, accessor counts) against
+//! these numbers and against the bytes actually present, so a 200-byte file claiming
+//! `Frames: 99999999999` is rejected in microseconds instead of allocating terabytes.
+
+use serde::{Deserialize, Serialize};
+
+/// Upper bounds for one input file. The defaults fit every real file seen so far with a wide margin.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Limits {
+    /// Largest input file read, in bytes.
+    pub max_file_bytes: u64,
+    /// Most frames in one take.
+    pub max_frames: u64,
+    /// Most joints in one skeleton.
+    pub max_joints: u64,
+    /// Most channels in one BVH file (sum over joints).
+    pub max_channels: u64,
+    /// Most motion values in one take (frames × channels, or frames × joints for glTF).
+    pub max_values: u64,
+    /// Longest line in a text format, in bytes.
+    pub max_line_bytes: u64,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_file_bytes: 1 << 30,
+            max_frames: 10_000_000,
+            max_joints: 4_096,
+            max_channels: 6 * 4_096,
+            max_values: 400_000_000,
+            max_line_bytes: 16 << 20,
+        }
+    }
+}
