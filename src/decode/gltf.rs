@@ -33,8 +33,10 @@
 //!   so the ancestors only show up in the motion.
 //! - **Timeline**: sampled at [`DecodeOptions::gltf_fps`] from the earliest keyframe time of any
 //!   channel of the animation (morph-target channels included, as players do) to the latest:
-//!   `frames = floor(duration * fps + 1e-6) + 1`. Outside a channel's own keyframe range its first
-//!   or last value holds. Keyframe times must be non-decreasing ([`ErrorKind::Syntax`] otherwise).
+//!   `frames = floor(duration * fps + ε) + 1`, where ε is 1e-6 plus the f32 rounding of the two
+//!   end times (so a 10/3 s clip, stored as 3.3333333 s, still gets its frame at 100/30 s; frame
+//!   times past the last key clamp to it). Outside a channel's own keyframe range its first or
+//!   last value holds. Keyframe times must be non-decreasing ([`ErrorKind::Syntax`] otherwise).
 //! - **Interpolation**: LINEAR lerps translation and scale and slerps rotation along the shorter
 //!   arc; STEP holds the previous key; CUBICSPLINE is the glTF Hermite spline with tangents scaled
 //!   by the key interval. Rotations are normalized after every interpolation; integer rotation
@@ -180,9 +182,12 @@ fn internal(what: &str) -> DecodeError {
 // ---------------------------------------------------------------------------------------------
 // Parsing
 
-/// Parses and validates; returns the document, the GLB BIN chunk and the required extensions
-/// (taken out of the JSON so the `gltf` crate's validation does not refuse them).
-fn parse(bytes: &[u8]) -> Result<(gltf::Document, Option<Vec<u8>>, Vec<String>), DecodeError> {
+/// A validated document, the GLB BIN chunk, and the required extensions.
+type Parsed = (gltf::Document, Option<Vec<u8>>, Vec<String>);
+
+/// Parses and validates. The required extensions are taken out of the JSON first so the `gltf`
+/// crate's validation does not refuse them; [`extension_warnings`] judges them instead.
+fn parse(bytes: &[u8]) -> Result<Parsed, DecodeError> {
     let glb = bytes.starts_with(b"glTF");
     let bytes = if glb {
         check_glb_header(bytes)?
@@ -429,7 +434,7 @@ fn load_buffer<'a>(
 }
 
 fn read_external(i: usize, uri: &str, base: &Path, limits: &Limits) -> Result<Vec<u8>, DecodeError> {
-    let scheme_end = uri.find(|c| matches!(c, ':' | '/' | '?' | '#'));
+    let scheme_end = uri.find([':', '/', '?', '#']);
     if uri.starts_with('/') || uri.starts_with('\\') || scheme_end.is_some_and(|at| uri[at..].starts_with(':')) {
         return Err(DecodeError::new(
             ErrorKind::Unsupported,
@@ -800,8 +805,8 @@ impl Rig {
         let mut nodes = Vec::with_capacity(declared);
         let mut pos: HashMap<usize, usize> = HashMap::with_capacity(declared);
         for node in skin.joints() {
-            if !pos.contains_key(&node.index()) {
-                pos.insert(node.index(), nodes.len());
+            if let std::collections::hash_map::Entry::Vacant(e) = pos.entry(node.index()) {
+                e.insert(nodes.len());
                 nodes.push(node.index());
             }
         }
@@ -1080,8 +1085,12 @@ fn sample_animation(
         t_max = 0.0;
     }
 
-    let span = ((t_max - t_min) * fps + 1e-6).floor();
-    if !(span < limits.max_frames as f64) {
+    // Keyframe times are f32: a clip authored as 10/3 s is stored as 3.3333333 s, a few
+    // millionths of a frame short of 100 frames at 30 fps. The slack covers that rounding.
+    let slack = 1e-6 + fps * (t_min.abs() + t_max.abs()) * f32::EPSILON as f64;
+    let span = ((t_max - t_min) * fps + slack).floor();
+    // Written so that a NaN span is refused too.
+    if span.is_nan() || span >= limits.max_frames as f64 {
         return Err(DecodeError::new(
             ErrorKind::Limit,
             format!(

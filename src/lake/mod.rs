@@ -49,8 +49,8 @@ pub enum LakeError {
         /// The OS error.
         source: io::Error,
     },
-    /// Encoding a Parquet file failed.
-    #[error("writing {path}: {source}")]
+    /// Encoding or decoding a Parquet file failed.
+    #[error("{path}: {source}")]
     Parquet {
         /// The part file.
         path: PathBuf,
@@ -109,6 +109,21 @@ impl Lake {
             .collect();
         files.sort();
         Ok(files)
+    }
+
+    /// Reads every published part file of a table into record batches.
+    pub fn read_table(&self, table: &str) -> Result<Vec<RecordBatch>, LakeError> {
+        let mut batches = Vec::new();
+        for path in self.table_files(table)? {
+            let file = File::open(&path).map_err(io_err("opening", &path))?;
+            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+                .and_then(|b| b.build())
+                .map_err(|source| LakeError::Parquet { path: path.clone(), source })?;
+            for batch in reader {
+                batches.push(batch.map_err(|e| LakeError::Parquet { path: path.clone(), source: e.into() })?);
+            }
+        }
+        Ok(batches)
     }
 
     /// Starts a snapshot for `run_id` that will replace `tables` when published.

@@ -1,0 +1,269 @@
+//! The index stage end to end: files on disk in, a lake that matches its schemas out.
+
+mod common;
+
+use std::collections::{HashMap, HashSet};
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use arrow_array::{Array, Int64Array, ListArray, Float32Array};
+use indicatif::ProgressBar;
+use motionlake::index::{self, IndexOptions, IndexSummary};
+use motionlake::lake::schema::{TableSchema, SCHEMA_FILES};
+use motionlake::lake::Lake;
+
+use common::{rows, strings};
+
+fn index(roots: &[PathBuf], lake: &Path, jobs: usize) -> IndexSummary {
+    let options = IndexOptions { jobs, decode: Default::default() };
+    index::run(roots, lake, &options, &ProgressBar::hidden()).expect("index run")
+}
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_motionlake"))
+}
+
+#[test]
+fn every_schema_file_is_embedded_and_valid() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("schemas");
+    let mut on_disk: Vec<String> = fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
+        .collect();
+    on_disk.sort();
+    let mut embedded: Vec<String> = SCHEMA_FILES.iter().map(|(n, _)| n.to_string()).collect();
+    embedded.sort();
+    assert_eq!(on_disk, embedded, "schemas/ and SCHEMA_FILES disagree");
+    for (name, text) in SCHEMA_FILES {
+        let s = TableSchema::parse(name, text).unwrap();
+        assert_eq!(&s.name, name);
+        assert!(!s.columns.is_empty());
+        for k in &s.key {
+            assert!(s.columns.iter().any(|c| &c.name == k), "{name}: key {k} is not a column");
+        }
+        for c in &s.columns {
+            assert!(c.description.len() > 10, "{name}.{} needs a real description", c.name);
+        }
+    }
+}
+
+#[test]
+fn written_files_match_their_schema_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let summary = index(&[common::sample_data()], &lake_dir, 2);
+    assert!(summary.takes > 0);
+    let lake = Lake::open(&lake_dir).unwrap();
+    for table in index::TABLES {
+        let files = lake.table_files(table).unwrap();
+        assert!(!files.is_empty(), "{table} has no files");
+        let want = TableSchema::load(table).unwrap().arrow();
+        for f in files {
+            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(fs::File::open(&f).unwrap()).unwrap();
+            assert_eq!(reader.schema().fields(), want.fields(), "{}", f.display());
+            let meta = reader.metadata();
+            let codec = meta.row_group(0).column(0).compression();
+            assert!(matches!(codec, parquet::basic::Compression::ZSTD(_)), "{table} is {codec:?}, not zstd");
+        }
+    }
+}
+
+#[test]
+fn sample_data_lake_has_consistent_tables() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let summary = index(&[common::sample_data()], &lake_dir, 2);
+    let lake = Lake::open(&lake_dir).unwrap();
+    let seqs = lake.read_table("sequences").unwrap();
+    let frames = lake.read_table("frames").unwrap();
+    let skels = lake.read_table("skeletons").unwrap();
+    assert_eq!(rows(&seqs) as u64, summary.takes + summary.files_failed);
+    assert_eq!(rows(&frames) as u64, summary.frames);
+
+    // Every take's frame_count equals its rows in frames; ids are unique; every skeleton exists.
+    let ids = strings(&seqs, "sequence_id");
+    let unique: HashSet<_> = ids.iter().collect();
+    assert_eq!(unique.len(), ids.len(), "duplicate sequence ids");
+    let mut frames_per_seq: HashMap<String, i64> = HashMap::new();
+    for id in strings(&frames, "sequence_id") {
+        *frames_per_seq.entry(id.unwrap()).or_default() += 1;
+    }
+    let skeleton_ids: HashSet<_> = strings(&skels, "skeleton_id").into_iter().collect();
+    let statuses = strings(&seqs, "status");
+    let seq_skel = strings(&seqs, "skeleton_id");
+    let mut counts = Vec::new();
+    for b in &seqs {
+        let c = b.column_by_name("frame_count").unwrap().as_any().downcast_ref::<Int64Array>().unwrap();
+        counts.extend((0..c.len()).map(|i| c.is_valid(i).then(|| c.value(i))));
+    }
+    for i in 0..ids.len() {
+        if statuses[i].as_deref() == Some("ok") {
+            let id = ids[i].clone().unwrap();
+            assert_eq!(counts[i], Some(*frames_per_seq.get(&id).unwrap_or(&0)), "frame_count of {id}");
+            assert!(skeleton_ids.contains(&seq_skel[i]), "skeleton of {id} missing");
+        }
+    }
+
+    // positions hold joint_count × 3 finite values per frame.
+    for b in &frames {
+        let list = b.column_by_name("positions").unwrap().as_any().downcast_ref::<ListArray>().unwrap();
+        let values = list.values().as_any().downcast_ref::<Float32Array>().unwrap();
+        assert!(values.values().iter().all(|v| v.is_finite()));
+        for i in 0..list.len() {
+            assert_eq!(list.value_length(i) % 3, 0);
+        }
+    }
+
+    // No temporary file is ever visible in a table directory.
+    for table in index::TABLES {
+        for e in fs::read_dir(lake_dir.join(table)).unwrap() {
+            let name = e.unwrap().file_name().to_string_lossy().into_owned();
+            assert!(name.ends_with(".parquet") && !name.starts_with('.'), "{table}/{name} visible");
+        }
+    }
+}
+
+#[test]
+fn rerun_replaces_instead_of_duplicating() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let root = common::sample_data().join("games105");
+    let first = index(&[root.clone()], &lake_dir, 1);
+    let second = index(&[root], &lake_dir, 2);
+    assert_ne!(first.run_id, second.run_id);
+    let lake = Lake::open(&lake_dir).unwrap();
+    assert_eq!(rows(&lake.read_table("frames").unwrap()) as u64, second.frames);
+    assert_eq!(first.frames, second.frames);
+    let runs = strings(&lake.read_table("sequences").unwrap(), "run_id");
+    assert!(runs.iter().all(|r| r.as_deref() == Some(second.run_id.as_str())));
+    // The first run's snapshot is gone; only the live one remains.
+    let snapshots: Vec<_> = fs::read_dir(lake_dir.join(".lake/snapshots")).unwrap().collect();
+    assert_eq!(snapshots.len(), 1);
+    assert_eq!(fs::read_to_string(lake_dir.join(".lake/CURRENT")).unwrap(), second.run_id);
+}
+
+#[test]
+fn bad_files_become_error_rows_and_the_run_goes_on() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("in");
+    fs::create_dir_all(root.join("sub")).unwrap();
+    fs::copy(common::sample_data().join("games105/walk_forward.bvh"), root.join("good.bvh")).unwrap();
+    fs::write(root.join("sub/bad.bvh"), "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 3 Xrotation Wrotation Zrotation\n}\n").unwrap();
+    fs::write(root.join("empty.BVH"), "").unwrap();
+    fs::write(root.join("broken.glb"), b"glTF\x02\x00\x00\x00garbage").unwrap();
+    fs::write(root.join("notes.txt"), "not motion").unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let s = index(&[root.clone()], &lake_dir, 2);
+    assert_eq!(s.files, 4, "notes.txt is not a motion file");
+    assert_eq!(s.files_ok, 1);
+    assert_eq!(s.files_failed, 3);
+    assert_eq!(s.errors_by_kind.values().sum::<u64>(), 3);
+    assert_eq!(s.errors_by_kind.get("empty"), Some(&1));
+    let kind_of = |name: &str| s.failures.iter().find(|f| f.source_path.ends_with(name)).map(|f| f.kind.as_str());
+    assert_eq!(kind_of("sub/bad.bvh"), Some("syntax"));
+    assert!(kind_of("broken.glb").is_some());
+    let lake = Lake::open(&lake_dir).unwrap();
+    let seqs = lake.read_table("sequences").unwrap();
+    let paths = strings(&seqs, "source_path");
+    let errors = strings(&seqs, "error");
+    let i = paths.iter().position(|p| p.as_deref().unwrap().ends_with("sub/bad.bvh")).unwrap();
+    let e = errors[i].clone().unwrap();
+    assert!(e.starts_with("decode: line 5:") && e.contains("Wrotation"), "{e}");
+    assert_eq!(strings(&seqs, "error_stage")[i].as_deref(), Some("decode"));
+    let good = paths.iter().position(|p| p.as_deref().unwrap().ends_with("good.bvh")).unwrap();
+    assert_eq!(strings(&seqs, "status")[good].as_deref(), Some("ok"));
+    assert_eq!(errors[good], None);
+}
+
+#[test]
+fn sequence_ids_are_stable_across_runs_and_lakes() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = common::sample_data().join("games105");
+    index(&[root.clone()], &tmp.path().join("a"), 1);
+    index(&[root], &tmp.path().join("b"), 2);
+    let read = |d: &str| {
+        let mut v = strings(&Lake::open(&tmp.path().join(d)).unwrap().read_table("sequences").unwrap(), "sequence_id");
+        v.sort();
+        v
+    };
+    assert_eq!(read("a"), read("b"));
+    assert_eq!(index::sequence_id("x/a.bvh", ""), index::sequence_id("x/a.bvh", ""));
+    assert_ne!(index::sequence_id("x/a.bvh", ""), index::sequence_id("x/a.bvh", "Walk"));
+}
+
+#[test]
+fn whole_corpus_indexes_without_a_single_error() {
+    let (Some(permissive), Some(bandai)) = (common::corpus("permissive"), common::corpus("bandai1")) else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let s = index(&[permissive, bandai], &tmp.path().join("lake"), 2);
+    assert!(s.failures.is_empty(), "failures: {:#?}", s.failures);
+    // 174 Bandai takes + 15 permissive BVH files, plus one take per glTF animation (14 + 1 + 1).
+    assert_eq!(s.files, 174 + 12 + 3);
+    assert_eq!(s.takes, 174 + 12 + 16);
+}
+
+#[test]
+fn cli_exit_codes_and_json_summary() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("in");
+    fs::create_dir_all(&root).unwrap();
+    fs::copy(common::sample_data().join("games105/run_forward.bvh"), root.join("ok.bvh")).unwrap();
+    fs::write(root.join("bad.bvh"), "HIERARCHY\n").unwrap();
+    let lake = tmp.path().join("lake");
+    let out = bin().args(["index", "--quiet", "--json", "--lake"]).arg(&lake).arg(&root).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("--json prints JSON");
+    assert_eq!(json["files_failed"], 1);
+    assert_eq!(json["takes"], 1);
+    assert!(json["mb_per_s"].as_f64().unwrap() > 0.0);
+
+    let strict = bin().args(["index", "--quiet", "--strict", "--lake"]).arg(&lake).arg(&root).output().unwrap();
+    assert_eq!(strict.status.code(), Some(1));
+    let human = String::from_utf8_lossy(&strict.stdout);
+    assert!(human.contains("1 failed") && human.contains("bad.bvh"), "{human}");
+
+    // A lake path that cannot be created is fatal.
+    let blocker = tmp.path().join("file");
+    fs::write(&blocker, "x").unwrap();
+    let fatal = bin().args(["index", "--quiet", "--lake"]).arg(blocker.join("lake")).arg(&root).output().unwrap();
+    assert_eq!(fatal.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&fatal.stderr).contains("error"));
+
+    let missing = bin().args(["index", "--quiet", "--lake"]).arg(&lake).arg(tmp.path().join("nope")).output().unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("does not exist"));
+}
+
+#[test]
+fn duckdb_and_pyarrow_read_every_table_by_glob() {
+    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
+        eprintln!("SKIP: MOTIONLAKE_PYTHON is not set (make test sets it to the venv with pyarrow and duckdb)");
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    index(&[common::sample_data()], &lake_dir, 2);
+    let lake = Lake::open(&lake_dir).unwrap();
+    let script = r#"
+import sys, glob, duckdb, pyarrow.parquet as pq, pyarrow.dataset as ds
+lake = sys.argv[1]
+for table in sys.argv[2:]:
+    pattern = f"{lake}/{table}/*.parquet"
+    n_duck = duckdb.sql(f"select count(*) from '{pattern}'").fetchall()[0][0]
+    n_arrow = sum(pq.read_metadata(f).num_rows for f in glob.glob(pattern))
+    n_ds = ds.dataset(f"{lake}/{table}", format="parquet").count_rows()
+    print(table, n_duck, n_arrow, n_ds)
+"#;
+    let out = Command::new(python).arg("-c").arg(script).arg(&lake_dir).args(index::TABLES).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for line in text.lines() {
+        let parts: Vec<&str> = line.split_whitespace().collect();
+        let ours = rows(&lake.read_table(parts[0]).unwrap()).to_string();
+        assert_eq!(&parts[1..], &[ours.as_str(); 3], "{line}");
+    }
+    assert_eq!(text.lines().count(), index::TABLES.len());
+}
