@@ -18,10 +18,9 @@ pub struct Limits {
     pub max_joints: u64,
     /// Most channels in one BVH file (sum over joints).
     pub max_channels: u64,
-    /// Most motion values in one take (frames × channels, or frames × joints for glTF).
+    /// Most values in one take: frames × channels, and frames × joints (each joint-frame is a
+    /// transform in memory, 28 bytes).
     pub max_values: u64,
-    /// Longest line in a text format, in bytes.
-    pub max_line_bytes: u64,
 }
 
 impl Default for Limits {
@@ -31,8 +30,7 @@ impl Default for Limits {
             max_frames: 10_000_000,
             max_joints: 4_096,
             max_channels: 6 * 4_096,
-            max_values: 400_000_000,
-            max_line_bytes: 16 << 20,
+            max_values: 100_000_000,
         }
     }
 }

@@ -740,3 +740,31 @@ fn every_odd_fixture_decodes() {
     }
     assert!(failed.is_empty(), "odd fixtures that failed: {failed:#?}");
 }
+
+// ---------------------------------------------------------------------------------------------
+// Known decoder bugs (see the test report): enable once src/decode/bvh.rs is fixed
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn zero_channel_frames_are_bounded() {
+    // 160 bytes, no motion values at all, yet the decoder builds 1,000,000 × 2 transforms even
+    // with max_values = 1000. With 4,096 such joints and Frames: 10000000 it asks for ~1 TB.
+    let text = "HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 0\nJOINT B\n{\nOFFSET 0 1 0\nCHANNELS 0\n\
+                End Site\n{\nOFFSET 0 1 0\n}\n}\n}\nMOTION\nFrames: 1000000\nFrame Time: 0.01\n";
+    let e = decode(text.as_bytes(), &Limits { max_values: 1000, ..Limits::default() }).unwrap_err();
+    check_err(&e, ErrorKind::Limit, Some(17), &["1000000", "max_values"]);
+}
+
+#[test]
+fn offset_beyond_f32_is_rejected() {
+    let text = String::from_utf8(fixture("odd/hand_checked.bvh")).unwrap().replacen("OFFSET 0 10 0", "OFFSET 0 1e39 0", 1);
+    let e = decode(text.as_bytes(), &Limits::default()).unwrap_err();
+    check_err(&e, ErrorKind::BadNumber, Some(8), &["OFFSET y", "1e39"]);
+}
+
+#[test]
+fn subnormal_frame_time_is_rejected() {
+    let text = String::from_utf8(fixture("odd/hand_checked.bvh")).unwrap().replacen("Frame Time: 0.5", "Frame Time: 1e-310", 1);
+    let e = decode(text.as_bytes(), &Limits::default()).unwrap_err();
+    check_err(&e, ErrorKind::BadNumber, Some(23), &["Frame Time"]);
+}

@@ -355,6 +355,18 @@ fn robot_expressive_all_clips() {
             }
         }
     }
+    // Every joint's world position at frame 0, against the scene graph evaluated here (rest
+    // matrices, animated nodes at their first key), armature and scene-root nodes included.
+    let buffers = gltf::import_buffers(doc, Some(&dir), gltf.blob.clone()).unwrap();
+    let node_of: HashMap<String, usize> =
+        joints.iter().map(|&n| (doc.nodes().nth(n).unwrap().name().unwrap().to_string(), n)).collect();
+    for (take, anim) in takes.iter().zip(doc.animations()) {
+        let world = world_positions(&take.skeleton, &take.motion);
+        for (j, joint) in take.skeleton.joints.iter().enumerate() {
+            let want = world_at_first_key(doc, &buffers, &anim, node_of[&joint.name]);
+            assert_vec3(world.joint(0, j), want, 1e-4, &format!("{} {} at frame 0", take.clip, joint.name));
+        }
+    }
     // Spot-check: Dance lasts 10/3 s (stored as f32), so 101 frames at 30 fps.
     assert_eq!(takes[0].clip, "Dance");
     assert_eq!(takes[0].motion.frame_count(), 101);
@@ -431,8 +443,8 @@ fn rigged_figure_rest_offsets() {
     for joint in &takes[0].skeleton.joints {
         let node = gltf.document.nodes().find(|n| n.name() == Some(joint.name.as_str())).unwrap();
         let (t, _, _) = node.transform().decomposed();
-        for k in 0..3 {
-            assert!((joint.offset[k] - t[k] as f64).abs() < 1e-9, "{}", joint.name);
+        for (have, want) in joint.offset.iter().zip(t) {
+            assert!((have - want as f64).abs() < 1e-9, "{}", joint.name);
         }
     }
 }
@@ -922,35 +934,134 @@ fn glb_round_trip_and_truncations() {
     }
 }
 
+/// A file touching most code paths: matrix and TRS nodes, a non-joint ancestor, two skins, all
+/// three interpolations, integer rotations, a sparse accessor, a strided view and a mesh.
+fn rich_file() -> Value {
+    let mut bin = Bin::default();
+    let t2 = bin.floats(&[0.0, 1.0], "SCALAR");
+    let t3 = bin.floats(&[0.0, 0.5, 1.0], "SCALAR");
+    let lin = bin.vec3s(&[Vec3::ZERO, Vec3::X]);
+    let step = bin.vec3s(&[Vec3::ONE, Vec3::splat(2.0), Vec3::splat(3.0)]);
+    let cubic = bin.quats(&[Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY, Quat::IDENTITY, rot_z(90.0), Quat::IDENTITY]);
+    let i16s: Vec<u8> = [0i16, 0, 0, 32767, 0, 0, 23170, 23170].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let r16 = bin.raw(&i16s, 5122, 2, "VEC4", true);
+    let sparse_idx = bin.raw(&[1u8], 5121, 1, "SCALAR", false);
+    let sparse_val = bin.vec3s(&[Vec3::new(0.0, 5.0, 0.0)]);
+    let pos = bin.floats(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], "VEC3");
+    // Interleaved: translation keys with a 16-byte stride.
+    let strided: Vec<u8> = [0.0f32, 0.0, 0.0, 9.0, 0.0, 1.0, 0.0, 9.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let st = bin.raw(&strided, 5126, 2, "VEC3", false);
+    let mut doc = bin.document(
+        json!([
+            {"name": "Zup", "matrix": [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0], "children": [1, 5]},
+            {"name": "Armature", "rotation": [0.0, 0.0, 0.38268343, 0.9238795], "scale": [2.0, 2.0, 2.0], "children": [2]},
+            {"name": "hip", "translation": [0.0, 1.0, 0.0], "children": [3]},
+            {"name": "spacer", "translation": [0.0, 0.5, 0.0], "children": [4]},
+            {"name": "knee", "translation": [0.0, 1.0, 0.0]},
+            {"name": "mesh", "mesh": 0, "skin": 0},
+        ]),
+        json!([{"joints": [2, 4]}, {"joints": [4], "skeleton": 4}]),
+        json!([
+            {"name": "all", "samplers": [
+                sampler(t2, lin, "LINEAR"), sampler(t3, step, "STEP"), sampler(t2, cubic, "CUBICSPLINE"),
+                sampler(t2, r16, "LINEAR"), sampler(t3, sparse_idx, "LINEAR"), sampler(t2, st, "LINEAR"),
+            ], "channels": [
+                channel(0, 2, "translation"), channel(1, 4, "scale"), channel(2, 4, "rotation"),
+                channel(3, 2, "rotation"), channel(4, 1, "translation"), channel(5, 4, "translation"),
+            ]},
+            {"samplers": [sampler(t2, lin, "LINEAR")], "channels": [channel(0, 4, "translation")]},
+        ]),
+    );
+    // Sampler 4's output: a sparse accessor with no buffer view.
+    let views: Vec<u64> = [sparse_idx, sparse_val].iter().map(|&a| doc["accessors"][a]["bufferView"].as_u64().unwrap()).collect();
+    doc["accessors"].as_array_mut().unwrap().push(json!({
+        "componentType": 5126, "count": 3, "type": "VEC3",
+        "sparse": {"count": 1, "indices": {"bufferView": views[0], "componentType": 5121}, "values": {"bufferView": views[1]}},
+    }));
+    let sparse_acc = doc["accessors"].as_array().unwrap().len() - 1;
+    doc["animations"][0]["samplers"][4]["output"] = json!(sparse_acc);
+    let st_view = doc["accessors"][st]["bufferView"].as_u64().unwrap() as usize;
+    doc["bufferViews"][st_view]["byteStride"] = json!(16);
+    doc["accessors"][pos]["min"] = json!([0.0, 0.0, 0.0]);
+    doc["accessors"][pos]["max"] = json!([1.0, 1.0, 0.0]);
+    doc["meshes"] = json!([{"primitives": [{"attributes": {"POSITION": pos}}]}]);
+    doc
+}
+
+#[test]
+fn rich_file_decodes() {
+    let takes = decode_json(&rich_file(), 4.0).unwrap();
+    assert_eq!(takes.len(), 2);
+    assert_eq!(takes[1].clip, "animation_1");
+    let take = &takes[0];
+    assert_eq!(take.skeleton.joints.iter().map(|j| j.name.as_str()).collect::<Vec<_>>(), ["hip", "knee"]);
+    assert_eq!(take.skeleton.joints[1].offset, [0.0, 1.5, 0.0]);
+    let m = &take.motion;
+    assert_eq!(m.frame_count(), 5);
+    // Sparse output on the Armature: (0,0,0), (0,5,0), (0,0,0) at 0, 0.5, 1 s; Armature folds into hip.
+    // Strided translation on knee: (0,0,0) → (0,1,0), plus the spacer's (0,0.5,0).
+    assert_vec3(m.translations[2 * 2 + 1], Vec3::new(0.0, 1.0, 0.0), 1e-6, "knee at 0.5 s");
+    assert_vec3(m.scales[2 * 2 + 1], Vec3::splat(2.0), 1e-6, "knee scale at 0.5 s (STEP)");
+    let world = world_positions(&take.skeleton, m);
+    // Independent matrix product at 0.5 s.
+    let zup = Mat4::from_cols_array(&[1.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]);
+    let arm = Mat4::from_scale_rotation_translation(Vec3::splat(2.0), Quat::from_xyzw(0.0, 0.0, 0.38268343, 0.9238795), Vec3::new(0.0, 5.0, 0.0));
+    let hip = zup * arm * Mat4::from_rotation_translation(rot_z(45.0), Vec3::new(0.5, 0.0, 0.0));
+    // Spacer (0, 0.5, 0), then the knee's own key, halfway from (0,0,0) to (0,1,0).
+    let knee = hip * Mat4::from_translation(Vec3::new(0.0, 0.5, 0.0)) * Mat4::from_translation(Vec3::new(0.0, 0.5, 0.0));
+    assert_vec3(world.joint(2, 0), hip.w_axis.truncate(), 1e-4, "hip world");
+    assert_vec3(world.joint(2, 1), knee.w_axis.truncate(), 1e-4, "knee world");
+}
+
+/// Mutates one token of the JSON at a time; any result but a panic is fine. Set
+/// `MOTIONLAKE_FUZZ_ITERS` for a longer run.
 #[test]
 fn json_mutations_never_panic() {
-    let text = serde_json::to_string(&minimal_file()).unwrap();
-    let replacements = ["0", "1", "-1", "9999999999", "4294967295", "1e39", "null", "[]", "{}", "\"x\"", "3.5"];
+    let iters: usize = std::env::var("MOTIONLAKE_FUZZ_ITERS").ok().and_then(|v| v.parse().ok()).unwrap_or(3000);
+    let numbers_in = ["0", "1", "2", "3", "4", "5", "6", "-1", "16", "9999999999", "4294967295", "18446744073709551615", "1e39", "-0.0", "null", "[]", "{}", "\"x\"", "3.5", "[0]", "[1,2]"];
+    let strings_in = ["\"LINEAR\"", "\"STEP\"", "\"CUBICSPLINE\"", "\"rotation\"", "\"translation\"", "\"scale\"", "\"weights\"", "\"pointer\"", "\"VEC3\"", "\"VEC4\"", "\"SCALAR\"", "\"MAT4\"", "\"\"", "7", "null", "\"%FF\"", "\"../x.bin\"", "\"data:,\""];
     let mut seed = 99u64;
-    for _ in 0..3000 {
+    let mut next = move || {
         seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        // Replace one number in the JSON with something else.
-        let numbers: Vec<(usize, usize)> = {
-            let b = text.as_bytes();
-            let mut spans = Vec::new();
-            let mut i = 0;
-            while i < b.len() {
-                if b[i].is_ascii_digit() && (i == 0 || !b[i - 1].is_ascii_alphanumeric()) {
-                    let start = i;
-                    while i < b.len() && (b[i].is_ascii_digit() || b[i] == b'.' || b[i] == b'e' || b[i] == b'-') {
-                        i += 1;
-                    }
-                    spans.push((start, i));
-                } else {
+        (seed >> 33) as usize
+    };
+    for file in [serde_json::to_string(&minimal_file()).unwrap(), serde_json::to_string(&rich_file()).unwrap()] {
+        let b = file.as_bytes();
+        // Token spans: numbers outside strings, and whole strings.
+        let mut numbers = Vec::new();
+        let mut strings = Vec::new();
+        let mut i = 0;
+        while i < b.len() {
+            if b[i] == b'"' {
+                let start = i;
+                i += 1;
+                while i < b.len() && b[i] != b'"' {
                     i += 1;
                 }
+                i += 1;
+                strings.push((start, i));
+            } else if b[i].is_ascii_digit() || b[i] == b'-' {
+                let start = i;
+                while i < b.len() && (b[i].is_ascii_digit() || matches!(b[i], b'.' | b'e' | b'E' | b'-' | b'+')) {
+                    i += 1;
+                }
+                numbers.push((start, i));
+            } else {
+                i += 1;
             }
-            spans
-        };
-        let (s, e) = numbers[(seed >> 33) as usize % numbers.len()];
-        let with = replacements[(seed >> 20) as usize % replacements.len()];
-        let mutated = format!("{}{}{}", &text[..s], with, &text[e..]);
-        let _ = decode(mutated.as_bytes(), Path::new("m.gltf"), &opts(30.0));
+        }
+        for _ in 0..iters {
+            let mut text = file.clone();
+            for _ in 0..1 + next() % 3 {
+                let (spans, pool) = if next() % 3 == 0 { (&strings, &strings_in[..]) } else { (&numbers, &numbers_in[..]) };
+                let (s, e) = spans[next() % spans.len()];
+                if e > text.len() {
+                    continue;
+                }
+                text = format!("{}{}{}", &text[..s], pool[next() % pool.len()], &text[e..]);
+            }
+            let _ = decode(text.as_bytes(), Path::new("m.gltf"), &opts(30.0));
+        }
     }
 }
 
@@ -1050,7 +1161,7 @@ fn malformed_hierarchies() {
     expect_err(decode_json(&doc, 30.0), ErrorKind::Syntax);
     // A degenerate matrix on a joint.
     let mut doc = minimal_file();
-    doc["nodes"][1]["matrix"] = json!([0.0; 16]);
+    doc["nodes"][1]["matrix"] = json!(vec![0.0; 16]);
     assert!(decode_json(&doc, 30.0).is_ok(), "a zero matrix is odd but finite");
 }
 

@@ -46,13 +46,12 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Take, DecodeError> {
     let text = sniff(bytes)?;
     let mut lexer = Lexer { bytes: text, pos: 0 };
     let (mut skeleton, layout) = parse_hierarchy(&mut lexer, limits)?;
-    let (frames, frame_time) = parse_motion_header(&mut lexer, layout.channel_count, limits)?;
+    let (frames, frame_time) = parse_motion_header(&mut lexer, layout.channel_count, skeleton.len(), limits)?;
     let mut warnings = Vec::new();
-    let values = parse_values(&mut lexer, frames, &layout, &skeleton, &mut warnings)?;
+    let motion = parse_motion(&mut lexer, frames, frame_time, &layout, &skeleton, &mut warnings)?;
     if frames == 0 {
         warnings.push("MOTION declares 0 frames".to_string());
     }
-    let motion = build_motion(&skeleton, &layout, &values, frames, frame_time);
     skeleton.joints.shrink_to_fit();
     Ok(Take { clip: String::new(), skeleton, motion, warnings })
 }
@@ -136,8 +135,13 @@ impl<'a> Lexer<'a> {
         DecodeError::at_line(kind, self.line_of(offset), message)
     }
 
+    /// An error at the end of the file, placed on its last non-blank line.
     fn eof_err(&self, message: impl Into<String>) -> DecodeError {
-        self.err(ErrorKind::Syntax, self.bytes.len(), message)
+        self.err(ErrorKind::Syntax, self.last_content(), message)
+    }
+
+    fn last_content(&self) -> usize {
+        self.bytes.iter().rposition(|&b| !is_space(b)).unwrap_or(0)
     }
 }
 
@@ -164,7 +168,8 @@ fn lossy(token: &[u8]) -> String {
 fn parse_f64_token(lexer: &Lexer, token: &[u8], offset: usize, what: &str) -> Result<f64, DecodeError> {
     let value = std::str::from_utf8(token).ok().and_then(|s| s.parse::<f64>().ok());
     match value {
-        Some(v) if v.is_finite() => Ok(v),
+        // Offsets become f32 translations: a value finite only in f64 would turn into infinity.
+        Some(v) if v.is_finite() && (v as f32).is_finite() => Ok(v),
         _ => Err(lexer.err(ErrorKind::BadNumber, offset, format!("{what}: expected a finite number, found '{}'", lossy(token)))),
     }
 }
@@ -185,6 +190,7 @@ fn parse_hierarchy(lexer: &mut Lexer, limits: &Limits) -> Result<(Skeleton, Chan
     }
     let mut joints: Vec<Joint> = Vec::new();
     let mut has_offset: Vec<bool> = Vec::new();
+    let mut has_channels: Vec<bool> = Vec::new();
     let mut stack: Vec<Open> = Vec::new();
     // A ROOT/JOINT/End Site header waits for its `{`.
     let mut pending: Option<Open> = None;
@@ -229,6 +235,7 @@ fn parse_hierarchy(lexer: &mut Lexer, limits: &Limits) -> Result<(Skeleton, Chan
                     .map_err(|_| lexer.err(ErrorKind::Syntax, name_at, "joint name is not valid UTF-8"))?;
                 joints.push(Joint { name, parent, offset: [0.0; 3], end_site: None, channels: Vec::new() });
                 has_offset.push(false);
+                has_channels.push(false);
                 pending = Some(Open::Joint(joints.len() - 1));
             }
             b"End" => {
@@ -274,7 +281,7 @@ fn parse_hierarchy(lexer: &mut Lexer, limits: &Limits) -> Result<(Skeleton, Chan
                     return Err(lexer.err(ErrorKind::Syntax, at, "CHANNELS outside a joint"));
                 };
                 let j = *j;
-                if !joints[j].channels.is_empty() {
+                if std::mem::replace(&mut has_channels[j], true) {
                     return Err(lexer.err(ErrorKind::Syntax, at, format!("joint '{}' has two CHANNELS lines", joints[j].name)));
                 }
                 let (t, a) = lexer.next().ok_or_else(|| lexer.eof_err("file ends inside CHANNELS"))?;
@@ -365,7 +372,7 @@ fn channel_layout(joints: &[Joint]) -> ChannelLayout {
     ChannelLayout { channel_count: index as usize, position, rotation_span, rotation_channels }
 }
 
-fn parse_motion_header(lexer: &mut Lexer, channels: usize, limits: &Limits) -> Result<(usize, f64), DecodeError> {
+fn parse_motion_header(lexer: &mut Lexer, channels: usize, joints: usize, limits: &Limits) -> Result<(usize, f64), DecodeError> {
     // `Frames:` and `Frame Time:` may also be written with a space before the colon.
     let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after MOTION (no 'Frames:' line)"))?;
     match t {
@@ -373,7 +380,8 @@ fn parse_motion_header(lexer: &mut Lexer, channels: usize, limits: &Limits) -> R
         b"Frames" => expect(lexer, b":", "after 'Frames'")?,
         _ => return Err(lexer.err(ErrorKind::Syntax, at, format!("expected 'Frames:' after MOTION, found '{}'", lossy(t)))),
     }
-    let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after 'Frames:'"))?;
+    let (t, frames_at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after 'Frames:'"))?;
+    let at = frames_at;
     let declared: u64 = std::str::from_utf8(t).ok().and_then(|s| s.parse().ok()).ok_or_else(|| {
         lexer.err(ErrorKind::Syntax, at, format!("frame count must be a whole number ≥ 0, found '{}'", lossy(t)))
     })?;
@@ -388,6 +396,15 @@ fn parse_motion_header(lexer: &mut Lexer, channels: usize, limits: &Limits) -> R
             format!("declares {declared} frames × {channels} channels = {values} values, over the limit of {} (max_values)", limits.max_values),
         ));
     }
+    // Joints without channels still get a transform per frame, and need no bytes in the file.
+    let transforms = declared.saturating_mul(joints as u64);
+    if transforms > limits.max_values {
+        return Err(lexer.err(
+            ErrorKind::Limit,
+            at,
+            format!("declares {declared} frames × {joints} joints = {transforms} transforms, over the limit of {} (max_values)", limits.max_values),
+        ));
+    }
     let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends before 'Frame Time:'"))?;
     if t != b"Frame" {
         return Err(lexer.err(ErrorKind::Syntax, at, format!("expected 'Frame Time:', found '{}'", lossy(t))));
@@ -400,7 +417,7 @@ fn parse_motion_header(lexer: &mut Lexer, channels: usize, limits: &Limits) -> R
     }
     let (t, at) = lexer.next().ok_or_else(|| lexer.eof_err("file ends after 'Frame Time:'"))?;
     let frame_time = parse_f64_token(lexer, t, at, "Frame Time")?;
-    if frame_time <= 0.0 {
+    if frame_time <= 0.0 || !(1.0 / frame_time).is_finite() {
         return Err(lexer.err(ErrorKind::BadNumber, at, format!("Frame Time must be positive, found {frame_time}")));
     }
     // Every value needs at least one digit and one separator: a cheap, exact bound on what can follow.
@@ -408,7 +425,7 @@ fn parse_motion_header(lexer: &mut Lexer, channels: usize, limits: &Limits) -> R
     if values > remaining / 2 + 1 {
         return Err(lexer.err(
             ErrorKind::BadNumber,
-            at,
+            frames_at,
             format!("declares {declared} frames × {channels} channels = {values} values, but only {remaining} bytes follow"),
         ));
     }
@@ -423,55 +440,73 @@ fn expect(lexer: &mut Lexer, want: &[u8], context: &str) -> Result<(), DecodeErr
     }
 }
 
-fn parse_values(
+/// Reads the motion values frame by frame, turning each frame into local transforms at once, so the
+/// raw values never exist as one big array.
+fn parse_motion(
     lexer: &mut Lexer,
     frames: usize,
+    frame_time: f64,
     layout: &ChannelLayout,
     skeleton: &Skeleton,
     warnings: &mut Vec<String>,
-) -> Result<Vec<f32>, DecodeError> {
-    let total = frames * layout.channel_count;
-    let mut values = Vec::with_capacity(total);
+) -> Result<Motion, DecodeError> {
+    let joints = skeleton.len();
+    let offsets: Vec<Vec3> = skeleton.joints.iter().map(|j| Vec3::new(j.offset[0] as f32, j.offset[1] as f32, j.offset[2] as f32)).collect();
+    let mut translations = Vec::with_capacity(frames * joints);
+    let mut rotations = Vec::with_capacity(frames * joints);
+    let stride = layout.channel_count;
+    let mut frame = vec![0.0f32; stride];
     let b = lexer.bytes;
     let mut i = lexer.pos;
-    while values.len() < total {
-        while i < b.len() && is_space(b[i]) {
-            i += 1;
-        }
-        if i >= b.len() {
-            let got = values.len();
-            return Err(lexer.err(
-                ErrorKind::BadNumber,
-                b.len(),
-                format!(
-                    "file ends after {got} of {total} motion values (frame {} of {frames}); fewer values than declared",
-                    got / layout.channel_count.max(1)
-                ),
-            ));
-        }
-        match parse_number(b, i) {
-            Some((v, end)) => {
-                values.push(v);
-                i = end;
+    for f in 0..frames {
+        for (c, slot) in frame.iter_mut().enumerate() {
+            while i < b.len() && is_space(b[i]) {
+                i += 1;
             }
-            None => {
-                let mut end = i;
-                while end < b.len() && !is_space(b[end]) {
-                    end += 1;
+            match parse_number(b, i) {
+                Some((v, end)) => {
+                    *slot = v;
+                    i = end;
                 }
-                let n = values.len();
-                let channel = n % layout.channel_count;
-                return Err(lexer.err(
-                    ErrorKind::BadNumber,
-                    i,
-                    format!(
-                        "expected a finite number for frame {}, channel {channel} ({}), found '{}'",
-                        n / layout.channel_count,
-                        channel_owner(skeleton, channel),
-                        lossy(&b[i..end])
-                    ),
-                ));
+                None if i >= b.len() => {
+                    let got = f * stride + c;
+                    return Err(lexer.err(
+                        ErrorKind::BadNumber,
+                        lexer.last_content(),
+                        format!("file ends after {got} of {} motion values (in frame {f} of {frames}); fewer values than declared", frames * stride),
+                    ));
+                }
+                None => {
+                    let mut end = i;
+                    while end < b.len() && !is_space(b[end]) {
+                        end += 1;
+                    }
+                    return Err(lexer.err(
+                        ErrorKind::BadNumber,
+                        i,
+                        format!(
+                            "expected a finite number for frame {f}, channel {c} ({}), found '{}'",
+                            channel_owner(skeleton, c),
+                            lossy(&b[i..end])
+                        ),
+                    ));
+                }
             }
+        }
+        for j in 0..joints {
+            let mut t = offsets[j];
+            for (axis, slot) in layout.position[j].iter().enumerate() {
+                if let Some(v) = slot {
+                    t[axis] = frame[*v as usize];
+                }
+            }
+            let (start, end) = layout.rotation_span[j];
+            let mut q = Quat::IDENTITY;
+            for &(v, axis) in &layout.rotation_channels[start as usize..end as usize] {
+                q *= axis_rotation(axis, frame[v as usize]);
+            }
+            translations.push(t);
+            rotations.push(q);
         }
     }
     lexer.pos = i;
@@ -491,7 +526,7 @@ fn parse_values(
     if extra_text {
         warnings.push("text after the motion data was ignored".to_string());
     }
-    Ok(values)
+    Ok(Motion { fps: 1.0 / frame_time, joint_count: joints, translations, rotations, scales: Vec::new() })
 }
 
 /// "joint Name, Zrotation" for the value at `channel` within a frame, for error messages.
@@ -510,67 +545,99 @@ const POW10: [f64; 23] = [
     1e21, 1e22,
 ];
 
-/// Parses one decimal number starting at `start`, which must be followed by whitespace or the end.
+const NEG_POW10: [f64; 23] = [
+    1e0, 1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12, 1e-13, 1e-14, 1e-15, 1e-16, 1e-17,
+    1e-18, 1e-19, 1e-20, 1e-21, 1e-22,
+];
+
+const POW10_U64: [u64; 20] = {
+    let mut t = [1u64; 20];
+    let mut k = 1;
+    while k < 20 {
+        t[k] = t[k - 1] * 10;
+        k += 1;
+    }
+    t
+};
+
+/// Reads the ASCII digits starting at `i`: (their value, wrapping past 19 digits; how many; end).
 ///
-/// Up to 15 significant digits and |exponent| ≤ 22 take the exact fast path (one f64 multiply or
-/// divide of exactly representable operands); anything else falls back to the standard library.
-/// Returns `None` for anything that is not a finite number.
-#[inline]
-fn parse_number(b: &[u8], start: usize) -> Option<(f32, usize)> {
-    let mut i = start;
-    let neg = match b.get(i) {
-        Some(b'-') => {
-            i += 1;
-            true
+/// Eight bytes at a time where the buffer allows (SWAR): the length of a digit run is found with
+/// bit tricks rather than a branch per byte, because number lengths vary and mispredicted loop
+/// exits were the decoder's largest cost.
+#[inline(always)]
+fn digit_run(b: &[u8], mut i: usize) -> (u64, usize, usize) {
+    let start = i;
+    let mut value: u64 = 0;
+    while let Some(chunk) = b.get(i..i + 8) {
+        let mut word = [0u8; 8];
+        word.copy_from_slice(chunk);
+        let x = u64::from_le_bytes(word);
+        // High bit of each byte set where the byte is not '0'..='9' (see the module tests).
+        let non_digit = (x.wrapping_sub(0x3030_3030_3030_3030) | x.wrapping_add(0x4646_4646_4646_4646)) & 0x8080_8080_8080_8080;
+        let n = (non_digit.trailing_zeros() / 8) as usize;
+        if n == 0 {
+            return (value, i - start, i);
         }
-        Some(b'+') => {
-            i += 1;
-            false
+        // Keep the n digits as the last n of an 8-digit number, padding with '0' in front.
+        let padded = if n == 8 { x } else { (x << (8 * (8 - n))) | (0x3030_3030_3030_3030u64 >> (8 * n)) };
+        value = value.wrapping_mul(POW10_U64[n]).wrapping_add(eight_digits(padded));
+        i += n;
+        if n < 8 {
+            return (value, i - start, i);
         }
-        _ => false,
-    };
-    let mut mantissa: u64 = 0;
-    let mut significant = 0u32;
-    let mut exponent: i32 = 0;
-    let mut digits = 0u32;
-    let mut exact = true;
-    while let Some(&c) = b.get(i) {
-        let d = c.wrapping_sub(b'0');
+    }
+    while i < b.len() {
+        let d = b[i].wrapping_sub(b'0');
         if d > 9 {
             break;
         }
-        if significant < 19 {
-            mantissa = mantissa * 10 + d as u64;
-            significant += (mantissa != 0) as u32;
-        } else {
-            exponent += 1;
-            exact = false;
-        }
-        digits += 1;
+        value = value.wrapping_mul(10).wrapping_add(d as u64);
         i += 1;
     }
-    if b.get(i) == Some(&b'.') {
+    (value, i - start, i)
+}
+
+/// The value of eight ASCII digits, the first in the lowest byte.
+#[inline(always)]
+fn eight_digits(x: u64) -> u64 {
+    let x = x.wrapping_sub(0x3030_3030_3030_3030);
+    let x = x.wrapping_mul(10).wrapping_add(x >> 8);
+    let lo = (x & 0x0000_00FF_0000_00FF).wrapping_mul(100 + (1_000_000 << 32));
+    let hi = ((x >> 16) & 0x0000_00FF_0000_00FF).wrapping_mul(1 + (10_000 << 32));
+    lo.wrapping_add(hi) >> 32
+}
+
+/// Parses one decimal number starting at `start`, which must be followed by whitespace or the end.
+///
+/// A mantissa below 2^53 with |exponent| ≤ 22 takes the fast path (one f64 multiply, then rounding
+/// to f32); anything longer falls back to the standard library. Returns `None` for anything that is
+/// not a finite number.
+#[inline]
+fn parse_number(b: &[u8], start: usize) -> Option<(f32, usize)> {
+    let mut i = start;
+    let first = *b.get(i)?;
+    let neg = first == b'-';
+    if neg || first == b'+' {
         i += 1;
-        while let Some(&c) = b.get(i) {
-            let d = c.wrapping_sub(b'0');
-            if d > 9 {
-                break;
-            }
-            if significant < 19 {
-                mantissa = mantissa * 10 + d as u64;
-                significant += (mantissa != 0) as u32;
-                exponent -= 1;
-            } else {
-                exact = false;
-            }
-            digits += 1;
-            i += 1;
-        }
+    }
+    let (int_value, int_digits, end) = digit_run(b, i);
+    let mut mantissa = int_value;
+    let mut digits = int_digits;
+    i = end;
+    let mut fraction = 0usize;
+    if i < b.len() && b[i] == b'.' {
+        let (frac_value, frac_digits, end) = digit_run(b, i + 1);
+        mantissa = mantissa.wrapping_mul(POW10_U64[frac_digits.min(19)]).wrapping_add(frac_value);
+        fraction = frac_digits;
+        digits += frac_digits;
+        i = end;
     }
     if digits == 0 {
         return None;
     }
-    if matches!(b.get(i), Some(b'e' | b'E')) {
+    let mut exponent = -(fraction.min(100_000) as i64);
+    if i < b.len() && (b[i] == b'e' || b[i] == b'E') {
         i += 1;
         let eneg = match b.get(i) {
             Some(b'-') => {
@@ -583,30 +650,30 @@ fn parse_number(b: &[u8], start: usize) -> Option<(f32, usize)> {
             }
             _ => false,
         };
-        let mut e: i32 = 0;
-        let mut edigits = 0;
-        while let Some(&c) = b.get(i) {
-            let d = c.wrapping_sub(b'0');
+        let exp_start = i;
+        let mut e: i64 = 0;
+        while i < b.len() {
+            let d = b[i].wrapping_sub(b'0');
             if d > 9 {
                 break;
             }
-            e = (e * 10 + d as i32).min(100_000);
-            edigits += 1;
+            e = (e * 10 + d as i64).min(100_000);
             i += 1;
         }
-        if edigits == 0 {
+        if i == exp_start {
             return None;
         }
         exponent += if eneg { -e } else { e };
     }
-    if let Some(&c) = b.get(i) {
-        if !is_space(c) {
-            return None;
-        }
+    if i < b.len() && !is_space(b[i]) {
+        return None;
     }
-    let value = if exact && significant <= 15 && exponent.unsigned_abs() <= 22 {
+    // 19 digits cannot overflow u64; beyond that the wrapped mantissa is garbage, so fall back.
+    let value = if digits <= 19 && mantissa < (1 << 53) && exponent.abs() <= 22 {
         let m = mantissa as f64;
-        let v = if exponent < 0 { m / POW10[(-exponent) as usize] } else { m * POW10[exponent as usize] };
+        // A multiply by 10^-k instead of a divide (the divide's latency was the hottest spot); its
+        // error is one f64 ulp, far below the f32 rounding that follows.
+        let v = if exponent < 0 { m * NEG_POW10[(-exponent) as usize] } else { m * POW10[exponent as usize] };
         if neg {
             -v
         } else {
@@ -619,24 +686,24 @@ fn parse_number(b: &[u8], start: usize) -> Option<(f32, usize)> {
     v.is_finite().then_some((v, i))
 }
 
-/// sin and cos of `x` radians, accurate to about 1 ulp of f32 for |x| up to a few thousand turns.
+/// sin and cos of `x` radians, within 2e-7 of the exact values for |x| < 1e5.
 ///
-/// libm's `sinf` and `cosf` dominate decoding time otherwise; this is a Cody–Waite reduction to
+/// libm's `sinf` and `cosf` dominate decoding time otherwise; this is a reduction (in f64) to
 /// [-π/4, π/4] and two minimax polynomials.
 #[inline]
 fn sin_cos(x: f32) -> (f32, f32) {
     if !(x.abs() < 1.0e5) {
         return x.sin_cos();
     }
-    const FRAC_2_PI: f32 = std::f32::consts::FRAC_2_PI;
-    const PIO2_HI: f32 = 1.570_796_3;
-    const PIO2_LO: f32 = -4.371_139e-8;
-    let k = (x * FRAC_2_PI).round();
-    let r = (x - k * PIO2_HI) - k * PIO2_LO;
+    // Reduce in f64: exact enough for any angle a file can hold, and still branch-free.
+    let scaled = x * std::f32::consts::FRAC_2_PI;
+    // A truncating cast rounds without a libm call (`f32::round` is one on baseline x86-64).
+    let k = (scaled + if scaled >= 0.0 { 0.5 } else { -0.5 }) as i32;
+    let r = (x as f64 - k as f64 * std::f64::consts::FRAC_PI_2) as f32;
     let r2 = r * r;
     let s = r + r * r2 * (-1.666_665_5e-1 + r2 * (8.332_161e-3 + r2 * -1.951_529_6e-4));
     let c = 1.0 - 0.5 * r2 + r2 * r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5));
-    match (k as i32) & 3 {
+    match k & 3 {
         0 => (s, c),
         1 => (c, -s),
         2 => (-s, -c),
@@ -653,33 +720,6 @@ fn axis_rotation(axis: u8, degrees: f32) -> Quat {
         1 => Quat::from_xyzw(0.0, s, 0.0, c),
         _ => Quat::from_xyzw(0.0, 0.0, s, c),
     }
-}
-
-fn build_motion(skeleton: &Skeleton, layout: &ChannelLayout, values: &[f32], frames: usize, frame_time: f64) -> Motion {
-    let joints = skeleton.len();
-    let offsets: Vec<Vec3> = skeleton.joints.iter().map(|j| Vec3::new(j.offset[0] as f32, j.offset[1] as f32, j.offset[2] as f32)).collect();
-    let mut translations = Vec::with_capacity(frames * joints);
-    let mut rotations = Vec::with_capacity(frames * joints);
-    let stride = layout.channel_count;
-    for f in 0..frames {
-        let frame = &values[f * stride..(f + 1) * stride];
-        for j in 0..joints {
-            let mut t = offsets[j];
-            for (axis, slot) in layout.position[j].iter().enumerate() {
-                if let Some(i) = slot {
-                    t[axis] = frame[*i as usize];
-                }
-            }
-            let (start, end) = layout.rotation_span[j];
-            let mut q = Quat::IDENTITY;
-            for &(i, axis) in &layout.rotation_channels[start as usize..end as usize] {
-                q *= axis_rotation(axis, frame[i as usize]);
-            }
-            translations.push(t);
-            rotations.push(q);
-        }
-    }
-    Motion { fps: 1.0 / frame_time, joint_count: joints, translations, rotations, scales: Vec::new() }
 }
 
 #[cfg(test)]
@@ -705,6 +745,25 @@ mod tests {
         }
         for bad in ["nan", "NaN", "inf", "-", ".", "1e", "1.2.3", "12abc", "1e99999", "--1"] {
             assert!(parse_number(bad.as_bytes(), 0).is_none(), "{bad} should be rejected");
+        }
+    }
+
+    #[test]
+    fn digit_runs_of_every_length() {
+        for text in ["", "7", "12", "123", "1234", "12345", "123456", "1234567", "12345678", "123456789", "1234567890123456789"] {
+            for tail in ["", " ", ".5 ", "x", "/", ":", "\u{ff}"] {
+                let s = format!("{text}{tail}pad-pad-pad");
+                let (v, n, end) = digit_run(s.as_bytes(), 0);
+                assert_eq!(n, text.len(), "{s:?}");
+                assert_eq!(end, text.len());
+                assert_eq!(v, text.parse::<u64>().unwrap_or(0), "{s:?}");
+            }
+        }
+        // Every byte value after one digit: only '0'..='9' extend the run.
+        for c in 0u8..=255 {
+            let buf = [b'5', c, b' ', b' ', b' ', b' ', b' ', b' ', b' ', b' '];
+            let (_, n, _) = digit_run(&buf, 0);
+            assert_eq!(n, if c.is_ascii_digit() { 2 } else { 1 }, "byte {c:#x}");
         }
     }
 

@@ -266,9 +266,32 @@ fn classify_parse_error(bytes: &[u8], glb: bool, e: &gltf::Error) -> DecodeError
     }
 }
 
-/// The `gltf-json` validator indexes mesh attribute accessors without a bounds check; catch that
-/// case first so it reports instead of panicking.
+/// Checks what `gltf-json`'s validator gets wrong: it indexes mesh attribute accessors without a
+/// bounds check (a panic), and it never looks at animation channel targets (the `gltf` crate then
+/// panics on an out-of-range node or an unknown path). It also accepts any `asset.version`.
 fn check_before_validation(root: &gltf::json::Root) -> Result<(), DecodeError> {
+    let version = root.asset.version.as_str();
+    if !version.starts_with('2') {
+        return Err(DecodeError::new(ErrorKind::Unsupported, format!("glTF version {version}; only glTF 2.0 is read")));
+    }
+    let nodes = root.nodes.len();
+    for (a, anim) in root.animations.iter().enumerate() {
+        for (c, channel) in anim.channels.iter().enumerate() {
+            let node = channel.target.node.value();
+            if node >= nodes {
+                return Err(DecodeError::new(
+                    ErrorKind::Syntax,
+                    format!("animation {a} channel {c} targets node {node}, but the file has {nodes}"),
+                ));
+            }
+            if !matches!(channel.target.path, gltf::json::validation::Checked::Valid(_)) {
+                return Err(DecodeError::new(
+                    ErrorKind::Unsupported,
+                    format!("animation {a} channel {c} targets an unknown property (KHR_animation_pointer?)"),
+                ));
+            }
+        }
+    }
     let accessors = root.accessors.len();
     for (m, mesh) in root.meshes.iter().enumerate() {
         for (p, prim) in mesh.primitives.iter().enumerate() {
