@@ -267,3 +267,23 @@ for table in sys.argv[2:]:
     }
     assert_eq!(text.lines().count(), index::TABLES.len());
 }
+
+#[test]
+fn typed_readers_give_back_what_the_decoder_produced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let file = common::sample_data().join("cmu/16_27.bvh");
+    index(&[file.clone()], &lake_dir, 1);
+    let lake = Lake::open(&lake_dir).unwrap();
+    let take = motionlake::decode::bvh::decode(&fs::read(&file).unwrap(), &Default::default()).unwrap();
+    let want = motionlake::kinematics::world_positions(&take.skeleton, &take.motion);
+    let seqs = motionlake::lake::read::sequences(&lake).unwrap();
+    assert_eq!(seqs.len(), 1);
+    assert!(seqs[0].ok);
+    assert_eq!(seqs[0].frame_count, want.frame_count());
+    assert!((seqs[0].fps - 120.0).abs() < 0.01, "{}", seqs[0].fps);
+    let skels = motionlake::lake::read::skeletons(&lake).unwrap();
+    assert_eq!(skels[&seqs[0].skeleton_id], take.skeleton);
+    let got = motionlake::lake::read::positions(&lake, None).unwrap();
+    assert_eq!(got[&seqs[0].sequence_id], want);
+}

@@ -15,6 +15,7 @@
 //! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
 //! (zstd) plus the published symlinks.
 
+pub mod read;
 pub mod schema;
 pub mod tables;
 
@@ -60,6 +61,14 @@ pub enum LakeError {
     /// A table path exists but is not one of ours (a plain directory or file).
     #[error("{0} exists and is not a motionlake table link; move it away or choose another --lake")]
     NotOurs(PathBuf),
+    /// A published table does not have the shape its schema promises.
+    #[error("table '{table}' is corrupt: {message}")]
+    Corrupt {
+        /// The table.
+        table: String,
+        /// What is wrong.
+        message: String,
+    },
     /// A batch does not match the table's schema (a bug, reported instead of writing bad files).
     #[error("batch for table '{table}' does not match schemas/{table}.toml")]
     SchemaMismatch {

@@ -1,0 +1,159 @@
+//! Typed readers for the tables `index` writes, for later stages (features, labels, models).
+//!
+//! They read the published snapshot through [`Lake::read_table`], so they see exactly what
+//! DuckDB or polars would see by glob.
+
+use std::collections::{HashMap, HashSet};
+
+use arrow_array::{Array, Float32Array, Float64Array, Int32Array, Int64Array, ListArray, RecordBatch, StringArray};
+
+use super::{Lake, LakeError};
+use crate::kinematics::WorldPositions;
+use crate::motion::{Channel, Joint, Skeleton};
+
+/// One `sequences` row, the columns later stages need.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceInfo {
+    /// Stable take id.
+    pub sequence_id: String,
+    /// Path as crawled.
+    pub source_path: String,
+    /// glTF animation name or empty.
+    pub clip: String,
+    /// 'bvh' or 'gltf'.
+    pub format: String,
+    /// True when status is 'ok'.
+    pub ok: bool,
+    /// Frames (0 for failed takes).
+    pub frame_count: usize,
+    /// Frames per second (0 for failed takes).
+    pub fps: f64,
+    /// Key into `skeletons` (empty for failed takes).
+    pub skeleton_id: String,
+}
+
+fn bad(table: &str, what: &str) -> LakeError {
+    LakeError::Corrupt { table: table.to_string(), message: what.to_string() }
+}
+
+fn column<'a, T: 'static>(batch: &'a RecordBatch, table: &str, name: &str) -> Result<&'a T, LakeError> {
+    batch
+        .column_by_name(name)
+        .and_then(|c| c.as_any().downcast_ref::<T>())
+        .ok_or_else(|| bad(table, &format!("column '{name}' is missing or has the wrong type")))
+}
+
+fn text(a: &StringArray, i: usize) -> String {
+    if a.is_valid(i) {
+        a.value(i).to_string()
+    } else {
+        String::new()
+    }
+}
+
+/// Every take in the lake, sorted by `sequence_id`.
+pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
+    let mut out = Vec::new();
+    for b in lake.read_table("sequences")? {
+        let t = "sequences";
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let path = column::<StringArray>(&b, t, "source_path")?;
+        let clip = column::<StringArray>(&b, t, "clip")?;
+        let format = column::<StringArray>(&b, t, "format")?;
+        let status = column::<StringArray>(&b, t, "status")?;
+        let frames = column::<Int64Array>(&b, t, "frame_count")?;
+        let fps = column::<Float64Array>(&b, t, "fps")?;
+        let skel = column::<StringArray>(&b, t, "skeleton_id")?;
+        for i in 0..b.num_rows() {
+            let ok = status.value(i) == "ok";
+            out.push(SequenceInfo {
+                sequence_id: text(id, i),
+                source_path: text(path, i),
+                clip: text(clip, i),
+                format: text(format, i),
+                ok,
+                frame_count: if frames.is_valid(i) { frames.value(i).max(0) as usize } else { 0 },
+                fps: if fps.is_valid(i) { fps.value(i) } else { 0.0 },
+                skeleton_id: text(skel, i),
+            });
+        }
+    }
+    out.sort_by(|a, b| a.sequence_id.cmp(&b.sequence_id));
+    Ok(out)
+}
+
+fn xyz(list: &ListArray, i: usize) -> Option<[f64; 3]> {
+    if !list.is_valid(i) {
+        return None;
+    }
+    let v = list.value(i);
+    let v = v.as_any().downcast_ref::<Float64Array>()?;
+    (v.len() == 3).then(|| [v.value(0), v.value(1), v.value(2)])
+}
+
+/// Every skeleton in the lake, by `skeleton_id`, rebuilt as the decoder produced it.
+pub fn skeletons(lake: &Lake) -> Result<HashMap<String, Skeleton>, LakeError> {
+    let mut rows: HashMap<String, Vec<(i32, Joint)>> = HashMap::new();
+    let t = "skeletons";
+    for b in lake.read_table(t)? {
+        let id = column::<StringArray>(&b, t, "skeleton_id")?;
+        let index = column::<Int32Array>(&b, t, "joint_index")?;
+        let name = column::<StringArray>(&b, t, "joint_name")?;
+        let parent = column::<Int32Array>(&b, t, "parent_index")?;
+        let offset = column::<ListArray>(&b, t, "offset")?;
+        let end = column::<ListArray>(&b, t, "end_site_offset")?;
+        let channels = column::<StringArray>(&b, t, "channels")?;
+        for i in 0..b.num_rows() {
+            let joint = Joint {
+                name: text(name, i),
+                parent: parent.is_valid(i).then(|| parent.value(i).max(0) as usize),
+                offset: xyz(offset, i).ok_or_else(|| bad(t, "offset is not 3 values"))?,
+                end_site: xyz(end, i),
+                channels: text(channels, i).split_whitespace().filter_map(Channel::from_name).collect(),
+            };
+            rows.entry(text(id, i)).or_default().push((index.value(i), joint));
+        }
+    }
+    let mut out = HashMap::new();
+    for (id, mut joints) in rows {
+        joints.sort_by_key(|(i, _)| *i);
+        let ordered = joints.iter().enumerate().all(|(k, (i, j))| *i as usize == k && j.parent.is_none_or(|p| p < k));
+        if !ordered {
+            return Err(bad(t, &format!("skeleton {id}: joint indices are not 0..n with parents first")));
+        }
+        out.insert(id, Skeleton { joints: joints.into_iter().map(|(_, j)| j).collect() });
+    }
+    Ok(out)
+}
+
+/// World positions per take from `frames`, for the takes in `wanted` (all when `None`).
+pub fn positions(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMap<String, WorldPositions>, LakeError> {
+    let t = "frames";
+    let mut parts: HashMap<String, Vec<(i32, Vec<f32>)>> = HashMap::new();
+    for b in lake.read_table(t)? {
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let frame = column::<Int32Array>(&b, t, "frame")?;
+        let pos = column::<ListArray>(&b, t, "positions")?;
+        let values = pos.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad(t, "positions are not float32"))?;
+        let offsets = pos.value_offsets();
+        for i in 0..b.num_rows() {
+            let sid = id.value(i);
+            if wanted.is_some_and(|w| !w.contains(sid)) {
+                continue;
+            }
+            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
+            parts.entry(sid.to_string()).or_default().push((frame.value(i), values.values()[s..e].to_vec()));
+        }
+    }
+    let mut out = HashMap::new();
+    for (id, mut frames) in parts {
+        frames.sort_by_key(|(f, _)| *f);
+        let per_frame = frames.first().map_or(0, |(_, v)| v.len());
+        if frames.iter().enumerate().any(|(k, (f, v))| *f as usize != k || v.len() != per_frame) {
+            return Err(bad(t, &format!("take {id}: frames are not 0..n with equal joint counts")));
+        }
+        let xyz: Vec<f32> = frames.into_iter().flat_map(|(_, v)| v).collect();
+        out.insert(id, WorldPositions { joint_count: per_frame / 3, xyz });
+    }
+    Ok(out)
+}
