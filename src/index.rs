@@ -16,13 +16,14 @@ use serde::Serialize;
 
 use crate::crawl::{self, Crawl, SourceFile};
 use crate::decode::{self, DecodeError, DecodeOptions, ErrorKind, Format};
+use crate::features::{self, FeatureOptions, MappingOverrides, Resampler, Scaling};
 use crate::kinematics;
-use crate::lake::tables::{self, SequenceRow};
+use crate::lake::tables::{self, FeatureColumns, ImageColumns, SequenceRow};
 use crate::lake::{Lake, LakeError, PartWriter, Snapshot, TableSchema};
 use crate::motion::short_hex;
 
 /// Tables `index` writes (and replaces on every run).
-pub const TABLES: [&str; 3] = ["sequences", "skeletons", "frames"];
+pub const TABLES: [&str; 5] = ["sequences", "skeletons", "frames", "motion_images", "joint_maps"];
 /// Frames per Arrow batch, so very long takes never become one huge batch.
 const FRAMES_PER_BATCH: usize = 16 << 10;
 /// Sequence rows buffered per worker before a batch is written.
@@ -35,6 +36,33 @@ pub struct IndexOptions {
     pub jobs: usize,
     /// Decoder settings and limits.
     pub decode: DecodeOptions,
+    /// Canonical mapping and motion images; `None` skips the feature stage.
+    pub features: Option<FeatureConfig>,
+}
+
+impl Default for IndexOptions {
+    fn default() -> Self {
+        IndexOptions { jobs: 0, decode: DecodeOptions::default(), features: Some(FeatureConfig::default()) }
+    }
+}
+
+/// How the feature stage turns takes into motion images.
+#[derive(Debug, Clone)]
+pub struct FeatureConfig {
+    /// Image height H (rows).
+    pub height: usize,
+    /// Local frame and up axis.
+    pub options: FeatureOptions,
+    /// Per-take or dataset scaling.
+    pub scaling: Scaling,
+    /// Per-rig corrections of the joint mapping.
+    pub overrides: Option<MappingOverrides>,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        FeatureConfig { height: features::DEFAULT_HEIGHT, options: FeatureOptions::default(), scaling: Scaling::PerTake, overrides: None }
+    }
 }
 
 /// A file that failed, for the summary.
@@ -69,6 +97,10 @@ pub struct IndexSummary {
     pub frames: u64,
     /// Distinct skeletons written.
     pub skeletons: u64,
+    /// Takes mapped onto the canonical joints (they have motion images).
+    pub takes_mapped: u64,
+    /// Takes whose skeleton could not be mapped (see sequences.mapping_notes).
+    pub takes_unmapped: u64,
     /// Bytes of input read.
     pub bytes: u64,
     /// Failed files per error kind.
@@ -97,6 +129,9 @@ pub enum IndexError {
     /// Building the worker pool failed.
     #[error("thread pool: {0}")]
     Pool(String),
+    /// The motion-image height is unusable.
+    #[error("image height {0} is not supported (use 1 to 4096 rows)")]
+    ImageHeight(usize),
     /// A table schema failed to load (a build defect).
     #[error(transparent)]
     Schema(#[from] crate::lake::schema::SchemaError),
@@ -108,6 +143,8 @@ struct Counts {
     takes: u64,
     frames: u64,
     skeletons: u64,
+    mapped: u64,
+    unmapped: u64,
     failures: Vec<FailedFile>,
 }
 
@@ -178,6 +215,8 @@ pub fn run(roots: &[PathBuf], lake_dir: &std::path::Path, options: &IndexOptions
         takes: counts.takes,
         frames: counts.frames,
         skeletons: counts.skeletons,
+        takes_mapped: counts.mapped,
+        takes_unmapped: counts.unmapped,
         bytes,
         errors_by_kind,
         failures,
@@ -193,6 +232,12 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
         sequences: TableSchema::load("sequences")?,
         skeletons: TableSchema::load("skeletons")?,
         frames: TableSchema::load("frames")?,
+        motion_images: TableSchema::load("motion_images")?,
+        joint_maps: TableSchema::load("joint_maps")?,
+    };
+    let resampler = match &options.features {
+        Some(f) => Some(Resampler::new(f.height).filter(|_| (1..=4096).contains(&f.height)).ok_or(IndexError::ImageHeight(f.height))?),
+        None => None,
     };
     let mut order: Vec<&SourceFile> = crawl.files.iter().collect();
     order.sort_by(|a, b| b.size.cmp(&a.size).then_with(|| a.source_path.cmp(&b.source_path)));
@@ -207,6 +252,7 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
         schemas: &schemas,
         progress,
         total_files: crawl.files.len(),
+        resampler: resampler.as_ref(),
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs)
@@ -239,6 +285,8 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
         total.takes += c.takes;
         total.frames += c.frames;
         total.skeletons += c.skeletons;
+        total.mapped += c.mapped;
+        total.unmapped += c.unmapped;
         total.failures.extend(c.failures);
     }
     Ok(total)
@@ -248,6 +296,8 @@ struct Schemas {
     sequences: TableSchema,
     skeletons: TableSchema,
     frames: TableSchema,
+    motion_images: TableSchema,
+    joint_maps: TableSchema,
 }
 
 struct Shared<'a> {
@@ -261,6 +311,7 @@ struct Shared<'a> {
     schemas: &'a Schemas,
     progress: &'a ProgressBar,
     total_files: usize,
+    resampler: Option<&'a Resampler>,
 }
 
 struct Worker<'a> {
@@ -268,6 +319,8 @@ struct Worker<'a> {
     sequences: PartWriter,
     skeletons: PartWriter,
     frames: PartWriter,
+    motion_images: PartWriter,
+    joint_maps: PartWriter,
     pending: Vec<SequenceRow>,
     counts: Counts,
 }
@@ -280,6 +333,8 @@ impl<'a> Worker<'a> {
             sequences: s.writer(&shared.schemas.sequences, tag),
             skeletons: s.writer(&shared.schemas.skeletons, tag),
             frames: s.writer(&shared.schemas.frames, tag),
+            motion_images: s.writer(&shared.schemas.motion_images, tag),
+            joint_maps: s.writer(&shared.schemas.joint_maps, tag),
             pending: Vec::new(),
             counts: Counts::default(),
         }
@@ -308,6 +363,8 @@ impl<'a> Worker<'a> {
         self.sequences.finish()?;
         self.skeletons.finish()?;
         self.frames.finish()?;
+        self.motion_images.finish()?;
+        self.joint_maps.finish()?;
         Ok(self.counts)
     }
 
@@ -368,6 +425,10 @@ impl<'a> Worker<'a> {
                 self.frames.write(&batch)?;
                 start = end;
             }
+            let features = match (&self.shared.options.features, self.shared.resampler) {
+                (Some(config), Some(resampler)) => Some(self.features(&sequence_id, &take, config, resampler)?),
+                _ => None,
+            };
             self.counts.takes += 1;
             self.counts.frames += frames as u64;
             let row = SequenceRow {
@@ -384,12 +445,65 @@ impl<'a> Worker<'a> {
                 skeleton_id: Some(skeleton_id),
                 content_hash: Some(hash.clone()),
                 bytes: file.size as i64,
+                features,
                 run_id: self.shared.snapshot.run_id().to_string(),
             };
             self.push_sequence(row)?;
         }
         self.counts.files_ok += 1;
         Ok(())
+    }
+}
+
+impl Worker<'_> {
+    /// Maps the take onto the canonical joints and writes its motion image; an unmappable
+    /// skeleton is recorded, not an error.
+    fn features(
+        &mut self,
+        sequence_id: &str,
+        take: &crate::motion::Take,
+        config: &FeatureConfig,
+        resampler: &Resampler,
+    ) -> Result<FeatureColumns, LakeError> {
+        let unmapped = |counts: &mut Counts, reason: String| {
+            counts.unmapped += 1;
+            FeatureColumns { status: "unmapped".into(), notes: vec![reason], ..FeatureColumns::default() }
+        };
+        let mapping = match features::map_take(&take.skeleton, &take.motion, config.overrides.as_ref()) {
+            Ok(m) => m,
+            Err(u) => return Ok(unmapped(&mut self.counts, u.to_string())),
+        };
+        let positions = match features::canonical_positions(&take.skeleton, &take.motion, &mapping, &config.options) {
+            Ok(p) => p,
+            Err(e) => return Ok(unmapped(&mut self.counts, e.message)),
+        };
+        let (image, scaling) = match features::motion_image(&positions, &config.scaling, resampler) {
+            Ok(r) => r,
+            Err(e) => return Ok(unmapped(&mut self.counts, e.message)),
+        };
+        let mut start = 0;
+        while start < image.frames {
+            let end = (start + FRAMES_PER_BATCH).min(image.frames);
+            let batch = tables::motion_images_batch(self.motion_images.schema(), sequence_id, &image, &positions, start, end)
+                .map_err(arrow_bug("motion_images"))?;
+            self.motion_images.write(&batch)?;
+            start = end;
+        }
+        let batch = tables::joint_maps_batch(self.joint_maps.schema(), sequence_id, &mapping, &take.skeleton).map_err(arrow_bug("joint_maps"))?;
+        self.joint_maps.write(&batch)?;
+        self.counts.mapped += 1;
+        Ok(FeatureColumns {
+            status: "mapped".into(),
+            method: Some(mapping.method.clone()),
+            confidence: Some(mapping.confidence),
+            notes: mapping.notes.clone(),
+            image: Some(ImageColumns {
+                height: image.height as i32,
+                frame: positions.frame.as_str().to_string(),
+                scaling,
+                leg_length: positions.leg_length as f64,
+            }),
+        })
     }
 }
 

@@ -7,7 +7,9 @@
 #![deny(missing_docs)]
 
 pub mod decode;
+pub mod features;
 pub mod kinematics;
+pub mod labels;
 pub mod limits;
 pub mod motion;
 pub mod crawl;

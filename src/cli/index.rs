@@ -7,7 +7,8 @@ use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use motionlake::decode::DecodeOptions;
-use motionlake::index::{self, IndexOptions, IndexSummary};
+use motionlake::features::{DatasetRanges, FeatureOptions, LocalFrame, MappingOverrides, Scaling};
+use motionlake::index::{self, FeatureConfig, IndexOptions, IndexSummary};
 use motionlake::limits::Limits;
 
 use super::EXIT_BAD_INPUT;
@@ -15,9 +16,11 @@ use super::EXIT_BAD_INPUT;
 /// Crawl ROOTs and write (or refresh) the lake.
 ///
 /// Every `.bvh`, `.gltf` and `.glb` file under the ROOTs is decoded on a thread pool, its joints'
-/// world positions are computed for every frame, and the lake's `sequences`, `skeletons` and
-/// `frames` tables are replaced by the result in one atomic step per table: readers see the
-/// previous lake or the new one, never a half-written table.
+/// world positions are computed for every frame, its skeleton is mapped onto the 19 canonical
+/// joints, and its motion image is made (the DT-FCN's input). The lake's `sequences`,
+/// `skeletons`, `frames`, `motion_images` and `joint_maps` tables are replaced by the result in
+/// one atomic step per table: readers see the previous lake or the new one, never a
+/// half-written table.
 ///
 /// A file that cannot be read or decoded does not stop the run: it becomes a `sequences` row with
 /// status 'error' and a message naming the stage, the cause and, for BVH, the line.
@@ -76,6 +79,87 @@ pub struct IndexArgs {
     /// Most channels one BVH file may declare (sum over joints).
     #[arg(long, value_name = "N", default_value_t = Limits::default().max_channels, help_heading = "Limits")]
     pub max_channels: u64,
+
+    /// Skip the feature stage: no canonical joint mapping, no motion_images or joint_maps rows.
+    #[arg(long, help_heading = "Motion images")]
+    pub no_images: bool,
+
+    /// Rows H of every motion image (the 19 canonical joints are resized to H by bicubic
+    /// interpolation).
+    #[arg(long, value_name = "H", default_value_t = 224, help_heading = "Motion images")]
+    pub image_height: usize,
+
+    /// Coordinate frame of the canonical positions: `root` zeroes the root transform (the
+    /// thesis), `body` then rotates once per take into left/up/forward body axes so different rigs
+    /// agree, `heading` removes only ground translation and yaw.
+    #[arg(long, value_enum, value_name = "FRAME", default_value = "body", help_heading = "Motion images")]
+    pub local_frame: FrameArg,
+
+    /// How positions become 0..255: `per-take` stretches each axis over the take (the thesis);
+    /// `dataset` uses the fixed ranges of --ranges, so one motion gets one colour in every take.
+    #[arg(long, value_enum, value_name = "MODE", default_value = "per-take", help_heading = "Motion images")]
+    pub scaling: ScalingArg,
+
+    /// Dataset ranges (JSON, as written by `motionlake ranges`) for --scaling dataset.
+    #[arg(long, value_name = "FILE", help_heading = "Motion images")]
+    pub ranges: Option<PathBuf>,
+
+    /// TOML file that fixes individual canonical joints for rigs the built-in profiles and the
+    /// structural heuristic get wrong, e.g. `[joints]` then `left_wrist = "L_Hand"`.
+    #[arg(long, value_name = "FILE", help_heading = "Motion images")]
+    pub joint_map: Option<PathBuf>,
+}
+
+/// `--local-frame` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrameArg {
+    /// Root transform zeroed, in the root joint's own axes.
+    Root,
+    /// Root zeroed, then rotated into the body's left/up/forward axes.
+    Body,
+    /// Only ground-plane translation and yaw removed; height kept.
+    Heading,
+}
+
+/// `--scaling` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum ScalingArg {
+    /// Per take and axis, min..max → 0..255.
+    PerTake,
+    /// Fixed per-axis ranges from --ranges, in leg lengths.
+    Dataset,
+}
+
+fn feature_config(args: &IndexArgs) -> anyhow::Result<Option<FeatureConfig>> {
+    if args.no_images {
+        return Ok(None);
+    }
+    let frame = match args.local_frame {
+        FrameArg::Root => LocalFrame::Root,
+        FrameArg::Body => LocalFrame::Body,
+        FrameArg::Heading => LocalFrame::Heading,
+    };
+    let scaling = match (args.scaling, &args.ranges) {
+        (ScalingArg::PerTake, None) => Scaling::PerTake,
+        (ScalingArg::PerTake, Some(_)) => anyhow::bail!("--ranges needs --scaling dataset"),
+        (ScalingArg::Dataset, None) => anyhow::bail!("--scaling dataset needs --ranges FILE (make one with `motionlake ranges`)"),
+        (ScalingArg::Dataset, Some(path)) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            let ranges: DatasetRanges = serde_json::from_str(&text).with_context(|| format!("{} is not a ranges file", path.display()))?;
+            if ranges.frame.is_some_and(|f| f != frame) {
+                anyhow::bail!("{} was computed in the '{}' frame, not '{}'", path.display(), ranges.frame.map_or("", |f| f.as_str()), frame.as_str());
+            }
+            ranges.scaling().with_context(|| format!("{} holds no ranges", path.display()))?
+        }
+    };
+    let overrides = match &args.joint_map {
+        None => None,
+        Some(path) => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            Some(MappingOverrides::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
+        }
+    };
+    Ok(Some(FeatureConfig { height: args.image_height, options: FeatureOptions { frame, ..FeatureOptions::default() }, scaling, overrides }))
 }
 
 pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
@@ -89,7 +173,8 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         max_channels: args.max_channels,
         ..Limits::default()
     };
-    let options = IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits } };
+    let features = feature_config(&args)?;
+    let options = IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features };
     let progress = if args.quiet {
         ProgressBar::hidden()
     } else {
@@ -135,6 +220,9 @@ fn print_summary(s: &IndexSummary) {
     println!("  takes      {}", thousands(s.takes));
     println!("  frames     {}", thousands(s.frames));
     println!("  skeletons  {}", thousands(s.skeletons));
+    if s.takes_mapped + s.takes_unmapped > 0 {
+        println!("  images     {} takes mapped, {} unmapped", thousands(s.takes_mapped), thousands(s.takes_unmapped));
+    }
     println!("  input      {:.1} MB", s.bytes as f64 / 1e6);
     if !s.errors_by_kind.is_empty() {
         let kinds: Vec<String> = s.errors_by_kind.iter().map(|(k, n)| format!("{k} {n}")).collect();
@@ -149,6 +237,6 @@ fn print_summary(s: &IndexSummary) {
     }
     println!("lake {} (run {})", s.lake, s.run_id);
     for table in index::TABLES {
-        println!("  {table:<10} {}/{table}/*.parquet", s.lake);
+        println!("  {table:<14} {}/{table}/*.parquet", s.lake);
     }
 }

@@ -1,6 +1,7 @@
 //! Subcommands, one file each.
 
 mod index;
+mod render;
 
 use std::process::ExitCode;
 
@@ -27,13 +28,16 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Crawl ROOTs and write (or refresh) the lake's sequences, skeletons and frames tables.
+    /// Crawl ROOTs and write (or refresh) the lake: takes, skeletons, frames, motion images.
     Index(index::IndexArgs),
+    /// Draw a take's motion image as a PNG, with label strips under it.
+    Render(render::RenderArgs),
 }
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Index(args) => index::run(args),
+        Command::Render(args) => render::run(args),
     }
 }

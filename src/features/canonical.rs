@@ -31,10 +31,11 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use glam::{Affine3A, Vec3};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 
 use super::fk;
 use super::profiles;
+pub use super::structure::DEFAULT_EXTEND_FACTOR;
 use super::structure::{self, Topology};
 use crate::motion::{Motion, Skeleton};
 
@@ -46,7 +47,10 @@ pub const CANONICAL_COUNT: usize = 19;
 /// Semantics, rig-independent: *shoulder* is the upper-arm root (not the clavicle), *elbow* the
 /// forearm root, *wrist* the hand root, *hand* a point beyond the wrist (finger base, End Site or
 /// bone extension), *knee* the shin root, *ankle* the foot root, *foot* the toe joint.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+///
+/// Serialises as its [`id`](Self::id).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum CanonicalJoint {
     /// The root of the body (pelvis); its transform is removed for local coordinates.
     Hips,
@@ -173,7 +177,8 @@ impl fmt::Display for CanonicalJoint {
 }
 
 /// The body side of a limb.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Side {
     /// The character's own left.
     Left,
@@ -182,7 +187,8 @@ pub enum Side {
 }
 
 /// How a derived point's offset was obtained.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Derivation {
     /// The joint's End Site offset.
     EndSite,
@@ -193,6 +199,8 @@ pub enum Derivation {
         /// Fraction of the bone's length.
         factor: f32,
     },
+    /// A fixed offset named by a profile or an override (`{ at = …, offset = … }`).
+    Offset,
     /// `fraction` of the rest vector from the joint to joint `toward`, fixed to the joint (used for
     /// a lower spine when the spine has no joint between hips and chest).
     Between {
@@ -204,7 +212,10 @@ pub enum Derivation {
 }
 
 /// Where a canonical joint's position comes from.
-#[derive(Debug, Clone, Copy, PartialEq)]
+///
+/// JSON: `{"joint": 3}` or `{"derived": {"from": 3, "offset": [0, 1, 0], "how": "end_site"}}`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Source {
     /// The world position of the skeleton joint with this index.
     Joint(usize),
@@ -245,6 +256,9 @@ impl Source {
             Source::Derived { from, how: Derivation::ExtendBone { factor }, .. } => {
                 format!("{} + {factor} × its bone", name(from))
             }
+            Source::Derived { from, offset, how: Derivation::Offset } => {
+                format!("{} + ({}, {}, {})", name(from), offset[0], offset[1], offset[2])
+            }
             Source::Derived { from, how: Derivation::Between { toward, fraction }, .. } => {
                 format!("{fraction} of the way from {} to {}", name(from), name(toward))
             }
@@ -253,7 +267,9 @@ impl Source {
 }
 
 /// The result of mapping a skeleton: one [`Source`] per canonical joint, and how sure we are.
-#[derive(Debug, Clone, PartialEq)]
+///
+/// Serialises (e.g. with `serde_json`) with `sources` as a 19-element array in canonical order.
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct CanonicalMapping {
     /// Source per canonical joint, indexed by [`CanonicalJoint::index`].
     pub sources: [Source; CANONICAL_COUNT],
@@ -308,9 +324,11 @@ impl std::error::Error for Unmapped {}
 
 /// One override or profile entry: a joint name, a joint's End Site, or a bone extension.
 ///
-/// TOML: `"LeftHand"`, `{ end_site = "LeftHand" }`, `{ extend = "LeftHand", factor = 0.4 }`.
+/// TOML: `"LeftHand"`, `{ end_site = "LeftHand" }`, `{ extend = "LeftHand", factor = 0.4 }`,
+/// `{ at = "FootL", offset = [0.0, 0.0033, 0.0] }` (a fixed point in the joint's local frame, in
+/// the joint's local units).
 #[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(untagged)]
+#[serde(try_from = "RawSpec")]
 pub enum SourceSpec {
     /// The joint with this name (exact, or after stripping a `namespace:` prefix).
     Name(String),
@@ -318,19 +336,87 @@ pub enum SourceSpec {
     Table(SpecTable),
 }
 
-/// The table form of a [`SourceSpec`]: exactly one of `end_site` and `extend`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
+/// The table form of a [`SourceSpec`]: exactly one of `end_site`, `extend` and `at`.
+#[derive(Debug, Clone, PartialEq)]
 pub struct SpecTable {
+    /// A fixed point of this joint's frame, given by `offset`.
+    pub at: Option<String>,
+    /// The point for `at`, in the joint's local frame and units.
+    pub offset: Option<[f32; 3]>,
     /// The End Site of this joint (must be present and non-zero).
-    #[serde(default)]
     pub end_site: Option<String>,
     /// The point `factor` × this joint's bone beyond the joint.
-    #[serde(default)]
     pub extend: Option<String>,
-    /// Fraction for `extend`; default [`DEFAULT_EXTEND_FACTOR`](structure::DEFAULT_EXTEND_FACTOR) (0.4).
-    #[serde(default)]
+    /// Fraction for `extend`; default [`DEFAULT_EXTEND_FACTOR`] (0.4).
     pub factor: Option<f32>,
+}
+
+/// What TOML gives before checking: a derived struct would also accept an array as a table.
+enum RawSpec {
+    Name(String),
+    Table(BTreeMap<String, RawValue>),
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum RawValue {
+    Text(String),
+    Number(f64),
+    Numbers(Vec<f64>),
+}
+
+impl<'de> Deserialize<'de> for RawSpec {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = RawSpec;
+
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a joint name or a table such as { end_site = \"Joint\" }")
+            }
+
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<RawSpec, E> {
+                Ok(RawSpec::Name(v.to_string()))
+            }
+
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<RawSpec, A::Error> {
+                let mut t = BTreeMap::new();
+                while let Some((k, v)) = map.next_entry::<String, RawValue>()? {
+                    t.insert(k, v);
+                }
+                Ok(RawSpec::Table(t))
+            }
+        }
+        d.deserialize_any(V)
+    }
+}
+
+impl TryFrom<RawSpec> for SourceSpec {
+    type Error = String;
+
+    fn try_from(raw: RawSpec) -> Result<Self, String> {
+        let table = match raw {
+            RawSpec::Name(n) => return Ok(SourceSpec::Name(n)),
+            RawSpec::Table(t) => t,
+        };
+        let mut spec = SpecTable { at: None, offset: None, end_site: None, extend: None, factor: None };
+        for (key, value) in table {
+            match (key.as_str(), value) {
+                ("end_site", RawValue::Text(n)) => spec.end_site = Some(n),
+                ("extend", RawValue::Text(n)) => spec.extend = Some(n),
+                ("factor", RawValue::Number(f)) => spec.factor = Some(f as f32),
+                ("at", RawValue::Text(n)) => spec.at = Some(n),
+                ("offset", RawValue::Numbers(v)) if v.len() == 3 => spec.offset = Some([v[0] as f32, v[1] as f32, v[2] as f32]),
+                ("offset", _) => return Err("`offset` must be three numbers".into()),
+                ("end_site" | "extend" | "at", _) => return Err(format!("`{key}` must be a joint name")),
+                ("factor", _) => return Err("`factor` must be a number".into()),
+                _ => return Err(format!("unknown key `{key}` (expected end_site, extend, factor, at, offset)")),
+            }
+        }
+        let spec = SourceSpec::Table(spec);
+        spec.validate()?;
+        Ok(spec)
+    }
 }
 
 /// How the left/right geometry check treats a mapping.
@@ -394,15 +480,26 @@ impl SourceSpec {
         match self {
             SourceSpec::Name(n) if n.is_empty() => Err("empty joint name".into()),
             SourceSpec::Name(_) => Ok(()),
-            SourceSpec::Table(t) => match (&t.end_site, &t.extend) {
-                (Some(_), None) if t.factor.is_some() => Err("`factor` only goes with `extend`".into()),
-                (Some(_), None) => Ok(()),
-                (None, Some(_)) => match t.factor {
-                    Some(f) if !(f.is_finite() && f > 0.0) => Err(format!("factor {f} must be positive")),
+            SourceSpec::Table(t) => {
+                let kinds = [t.end_site.is_some(), t.extend.is_some(), t.at.is_some()].iter().filter(|k| **k).count();
+                if kinds != 1 {
+                    return Err("give exactly one of `end_site`, `extend` and `at`".into());
+                }
+                if t.factor.is_some() && t.extend.is_none() {
+                    return Err("`factor` only goes with `extend`".into());
+                }
+                if let Some(f) = t.factor {
+                    if !(f.is_finite() && f > 0.0) {
+                        return Err(format!("factor {f} must be positive"));
+                    }
+                }
+                match (&t.at, t.offset) {
+                    (Some(_), None) => Err("`at` needs an `offset`".into()),
+                    (None, Some(_)) => Err("`offset` only goes with `at`".into()),
+                    (Some(_), Some(o)) if !o.iter().all(|v| v.is_finite()) => Err("`offset` must be finite".into()),
                     _ => Ok(()),
-                },
-                _ => Err("give exactly one of `end_site` and `extend`".into()),
-            },
+                }
+            }
         }
     }
 }

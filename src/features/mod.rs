@@ -32,7 +32,7 @@
 //! let mapping = features::map_take(&take.skeleton, &take.motion, None)?;
 //! let positions = features::canonical_positions(&take.skeleton, &take.motion, &mapping, &FeatureOptions::default())?;
 //! let resampler = features::Resampler::new(features::DEFAULT_HEIGHT).ok_or("bad height")?;
-//! let (image, scaling) = features::motion_image(&positions, &Scaling::PerTake, &resampler);
+//! let (image, scaling) = features::motion_image(&positions, &Scaling::PerTake, &resampler)?;
 //! assert_eq!(image.column(0).len(), 224 * 3);
 //! features::render_png(&image, &[], &features::PRIMITIVE_COLOURS, "take.png")?;
 //! # let _ = scaling; Ok(()) }
@@ -50,7 +50,7 @@ mod structure;
 pub use canonical::{
     builtin_profiles, frame_pose, map_skeleton, map_take, map_with, rest_pose, CanonicalJoint, CanonicalMapping,
     Derivation, MapOptions, MappingOverrides, ReferencePose, Side, SideCheck, Source, SourceSpec, Unmapped,
-    CANONICAL_COUNT,
+    CANONICAL_COUNT, DEFAULT_EXTEND_FACTOR,
 };
 pub use image::{
     canonical_positions, motion_image, CanonicalPositions, DatasetRanges, FeatureError, FeatureOptions,

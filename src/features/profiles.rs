@@ -48,10 +48,10 @@ pub struct Profile {
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(untagged)]
 pub enum SpecList {
-    /// A single entry.
-    One(SourceSpec),
     /// Alternatives, first match wins.
     Many(Vec<SourceSpec>),
+    /// A single entry.
+    One(SourceSpec),
 }
 
 impl SpecList {

@@ -157,3 +157,30 @@ pub fn positions(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMa
     }
     Ok(out)
 }
+
+/// The motion image of one take from `motion_images`, or `None` when the take has none.
+pub fn motion_image(lake: &Lake, sequence_id: &str) -> Result<Option<crate::features::MotionImage>, LakeError> {
+    let t = "motion_images";
+    let mut columns: Vec<(i32, Vec<u8>)> = Vec::new();
+    for b in lake.read_table(t)? {
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let frame = column::<Int32Array>(&b, t, "frame")?;
+        let pixels = column::<arrow_array::BinaryArray>(&b, t, "pixels")?;
+        for i in 0..b.num_rows() {
+            if id.value(i) == sequence_id {
+                columns.push((frame.value(i), pixels.value(i).to_vec()));
+            }
+        }
+    }
+    if columns.is_empty() {
+        return Ok(None);
+    }
+    columns.sort_by_key(|(f, _)| *f);
+    let bytes = columns[0].1.len();
+    if bytes == 0 || bytes % 3 != 0 || columns.iter().enumerate().any(|(k, (f, p))| *f as usize != k || p.len() != bytes) {
+        return Err(bad(t, &format!("take {sequence_id}: frames are not 0..n of equal height")));
+    }
+    let frames = columns.len();
+    let pixels = columns.into_iter().flat_map(|(_, p)| p).collect();
+    Ok(Some(crate::features::MotionImage { height: bytes / 3, frames, pixels }))
+}

@@ -13,6 +13,9 @@ pub const SCHEMA_FILES: &[(&str, &str)] = &[
     ("sequences", include_str!("../../schemas/sequences.toml")),
     ("skeletons", include_str!("../../schemas/skeletons.toml")),
     ("frames", include_str!("../../schemas/frames.toml")),
+    ("motion_images", include_str!("../../schemas/motion_images.toml")),
+    ("joint_maps", include_str!("../../schemas/joint_maps.toml")),
+    ("labels", include_str!("../../schemas/labels.toml")),
 ];
 
 /// One table as described by its schema file.

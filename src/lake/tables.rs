@@ -51,8 +51,38 @@ pub struct SequenceRow {
     pub content_hash: Option<String>,
     /// File size.
     pub bytes: i64,
+    /// The canonical mapping and motion image of the take, when features ran.
+    pub features: Option<FeatureColumns>,
     /// The run that wrote it.
     pub run_id: String,
+}
+
+/// The `sequences` columns the feature stage fills.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FeatureColumns {
+    /// 'mapped' or 'unmapped'.
+    pub status: String,
+    /// Profile, 'heuristic' or 'override'.
+    pub method: Option<String>,
+    /// 0..1 ranking of the mapping.
+    pub confidence: Option<f32>,
+    /// Notes, or why the take is unmapped.
+    pub notes: Vec<String>,
+    /// Image parameters, when mapped.
+    pub image: Option<ImageColumns>,
+}
+
+/// How one take's motion image was made.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageColumns {
+    /// Rows H.
+    pub height: i32,
+    /// 'root', 'body' or 'heading'.
+    pub frame: String,
+    /// The exact scaling.
+    pub scaling: crate::features::ImageScaling,
+    /// Mean leg length in file units.
+    pub leg_length: f64,
 }
 
 fn strings<'a>(values: impl Iterator<Item = Option<&'a str>>) -> ArrayRef {
@@ -67,6 +97,23 @@ pub fn sequences_batch(schema: &SchemaRef, rows: &[SequenceRow]) -> Result<Recor
             warnings.values().append_value(w);
         }
         warnings.append(true);
+    }
+    let features: Vec<Option<&FeatureColumns>> = rows.iter().map(|r| r.features.as_ref()).collect();
+    let images: Vec<Option<&ImageColumns>> = features.iter().map(|f| f.and_then(|f| f.image.as_ref())).collect();
+    let mut notes = ListBuilder::new(StringBuilder::new()).with_field(Arc::new(list_item(DataType::Utf8)));
+    for f in &features {
+        for n in f.map(|f| f.notes.as_slice()).unwrap_or(&[]) {
+            notes.values().append_value(n);
+        }
+        notes.append(true);
+    }
+    let item = || Arc::new(list_item(DataType::Float64));
+    let mut image_min = ListBuilder::new(Float64Builder::new()).with_field(item());
+    let mut image_max = ListBuilder::new(Float64Builder::new()).with_field(item());
+    for i in &images {
+        let to64 = |v: [f32; 3]| [v[0] as f64, v[1] as f64, v[2] as f64];
+        f64_list(&mut image_min, i.map(|i| to64(i.scaling.min)).as_ref());
+        f64_list(&mut image_max, i.map(|i| to64(i.scaling.max)).as_ref());
     }
     let duration: Float64Array = rows
         .iter()
@@ -102,6 +149,17 @@ pub fn sequences_batch(schema: &SchemaRef, rows: &[SequenceRow]) -> Result<Recor
             ("skeleton_id", strings(rows.iter().map(|r| r.skeleton_id.as_deref()))),
             ("content_hash", strings(rows.iter().map(|r| r.content_hash.as_deref()))),
             ("bytes", Arc::new(rows.iter().map(|r| Some(r.bytes)).collect::<Int64Array>())),
+            ("mapping_status", strings(features.iter().map(|f| f.map(|f| f.status.as_str())))),
+            ("mapping_method", strings(features.iter().map(|f| f.and_then(|f| f.method.as_deref())))),
+            ("mapping_confidence", Arc::new(features.iter().map(|f| f.and_then(|f| f.confidence)).collect::<Float32Array>())),
+            ("mapping_notes", Arc::new(notes.finish())),
+            ("image_height", Arc::new(images.iter().map(|i| i.map(|i| i.height)).collect::<Int32Array>())),
+            ("image_frame", strings(images.iter().map(|i| i.map(|i| i.frame.as_str())))),
+            ("image_scaling", strings(images.iter().map(|i| i.map(|i| i.scaling.mode.as_str())))),
+            ("image_min", Arc::new(image_min.finish())),
+            ("image_max", Arc::new(image_max.finish())),
+            ("image_divisor", Arc::new(images.iter().map(|i| i.map(|i| i.scaling.divisor as f64)).collect::<Float64Array>())),
+            ("leg_length", Arc::new(images.iter().map(|i| i.map(|i| i.leg_length)).collect::<Float64Array>())),
             ("run_id", strings(rows.iter().map(|r| Some(r.run_id.as_str())))),
         ],
     )
@@ -174,6 +232,63 @@ pub fn frames_batch(
             ("frame", Arc::new(Int32Array::from_iter_values(start as i32..end as i32))),
             ("time", Arc::new(time.finish())),
             ("positions", Arc::new(list)),
+        ],
+    )
+}
+
+/// Converts frames `[start, end)` of a take's motion image and canonical positions to
+/// `motion_images` rows.
+pub fn motion_images_batch(
+    schema: &SchemaRef,
+    sequence_id: &str,
+    image: &crate::features::MotionImage,
+    positions: &crate::features::CanonicalPositions,
+    start: usize,
+    end: usize,
+) -> Result<RecordBatch, ArrowError> {
+    let n = end - start;
+    let column = image.height * 3;
+    let pixels = arrow_array::BinaryArray::try_new(
+        arrow_buffer::OffsetBuffer::from_lengths(std::iter::repeat_n(column, n)),
+        arrow_buffer::Buffer::from_slice_ref(&image.pixels[start * column..end * column]),
+        None,
+    )?;
+    let per_frame = crate::features::CANONICAL_COUNT * 3;
+    let values = Float32Array::from(positions.xyz[start * per_frame..end * per_frame].to_vec());
+    let offsets = arrow_buffer::OffsetBuffer::from_lengths(std::iter::repeat_n(per_frame, n));
+    let local = ListArray::try_new(Arc::new(list_item(DataType::Float32)), offsets, Arc::new(values), None)?;
+    named_batch(
+        schema,
+        vec![
+            ("sequence_id", strings(std::iter::repeat_n(Some(sequence_id), n))),
+            ("frame", Arc::new(Int32Array::from_iter_values(start as i32..end as i32))),
+            ("pixels", Arc::new(pixels)),
+            ("local_positions", Arc::new(local)),
+        ],
+    )
+}
+
+/// Converts one take's canonical mapping to `joint_maps` rows.
+pub fn joint_maps_batch(
+    schema: &SchemaRef,
+    sequence_id: &str,
+    mapping: &crate::features::CanonicalMapping,
+    skeleton: &crate::motion::Skeleton,
+) -> Result<RecordBatch, ArrowError> {
+    use crate::features::{CanonicalJoint, Source};
+    let joints = CanonicalJoint::ALL;
+    let sources: Vec<Source> = joints.iter().map(|j| mapping.source(*j)).collect();
+    let name = |s: &Source| skeleton.joints.get(s.joint()).map_or("", |j| j.name.as_str());
+    named_batch(
+        schema,
+        vec![
+            ("sequence_id", strings(std::iter::repeat_n(Some(sequence_id), joints.len()))),
+            ("canonical_index", Arc::new(Int32Array::from_iter_values(0..joints.len() as i32))),
+            ("canonical_joint", strings(joints.iter().map(|j| Some(j.id())))),
+            ("joint_index", Arc::new(Int32Array::from_iter_values(sources.iter().map(|s| s.joint() as i32)))),
+            ("joint_name", strings(sources.iter().map(|s| Some(name(s))))),
+            ("derived", Arc::new(sources.iter().map(|s| Some(matches!(s, Source::Derived { .. }))).collect::<arrow_array::BooleanArray>())),
+            ("source", Arc::new(sources.iter().map(|s| Some(s.describe(skeleton))).collect::<StringArray>())),
         ],
     )
 }

@@ -1,0 +1,84 @@
+//! `motionlake render --lake DIR --sequence ID -o out.png`
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::Args;
+use motionlake::features::{self, LabelStrip, RenderOptions, PRIMITIVE_COLOURS};
+use motionlake::labels::table::{read_source, SourceRef};
+use motionlake::lake::{read, Lake};
+
+/// Draw a take's motion image as a PNG, with one coloured strip per label source under it.
+///
+/// Frames run left to right, the H image rows top to bottom (hips first, feet last), red/green/blue
+/// = x/y/z of each canonical joint. Under the image, each --labels source becomes a strip coloured
+/// by primitive (thesis Table 4.1 order, the same colours everywhere), grey where unlabelled, with
+/// a legend. A walking take shows its steps as a repeating pattern in the leg rows.
+///
+/// The take is named by its sequence_id, or by any unique part of its source path (and clip).
+///
+/// Examples:
+///
+///   motionlake render --lake out/lake --sequence 16_27 -o walk.png
+///
+///   motionlake render --lake out/lake --sequence 'RobotExpressive.glb Walking' --labels auto:contact-v1 -o robot.png
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct RenderArgs {
+    /// The lake to read.
+    #[arg(long, value_name = "DIR")]
+    pub lake: PathBuf,
+
+    /// sequence_id, or a unique part of "source_path clip".
+    #[arg(long, value_name = "ID")]
+    pub sequence: String,
+
+    /// Where to write the PNG.
+    #[arg(short, long, value_name = "FILE")]
+    pub output: PathBuf,
+
+    /// Label sources to draw as strips, in order (e.g. auto:contact-v1, import:gt.csv).
+    #[arg(long, value_name = "SOURCE")]
+    pub labels: Vec<String>,
+
+    /// Horizontal pixels per frame.
+    #[arg(long, value_name = "PX", default_value_t = 1)]
+    pub px_per_frame: usize,
+}
+
+pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
+    let lake = Lake::open(&args.lake)?;
+    let sequences = read::sequences(&lake)?;
+    let matches: Vec<_> = sequences
+        .iter()
+        .filter(|s| s.sequence_id == args.sequence || format!("{} {}", s.source_path, s.clip).contains(&args.sequence))
+        .collect();
+    let take = match matches.as_slice() {
+        [one] => *one,
+        [] => bail!("no take matches '{}' in {}", args.sequence, args.lake.display()),
+        many => {
+            let names: Vec<String> = many.iter().take(8).map(|s| format!("  {} {} {}", s.sequence_id, s.source_path, s.clip)).collect();
+            bail!("'{}' matches {} takes; be more specific:\n{}", args.sequence, many.len(), names.join("\n"))
+        }
+    };
+    let image = read::motion_image(&lake, &take.sequence_id)?
+        .with_context(|| format!("{} {} has no motion image (see sequences.mapping_notes)", take.source_path, take.clip))?;
+    let mut strips = Vec::new();
+    for source in &args.labels {
+        let segments = read_source(&lake, &SourceRef::labels(source.clone()))?;
+        let mut per_frame = vec![None; image.frames];
+        for seg in segments.get(&take.sequence_id).into_iter().flatten() {
+            let colour = PRIMITIVE_COLOURS.iter().position(|(name, _)| *name == seg.primitive);
+            for slot in per_frame.iter_mut().take(seg.end.min(image.frames)).skip(seg.start) {
+                *slot = colour;
+            }
+        }
+        strips.push(LabelStrip { name: source.clone(), per_frame });
+    }
+    let options = RenderOptions { px_per_frame: args.px_per_frame.max(1), ..RenderOptions::default() };
+    features::render_png_with(&image, &strips, &PRIMITIVE_COLOURS, &options, &args.output)
+        .with_context(|| format!("writing {}", args.output.display()))?;
+    println!("{} ({} {}, {} frames × {} rows)", args.output.display(), take.source_path, take.clip, image.frames, image.height);
+    Ok(ExitCode::SUCCESS)
+}

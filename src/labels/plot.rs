@@ -1,0 +1,494 @@
+//! Pictures for people: label strips over a motion image with contact curves, and confusion
+//! matrices (as thesis Fig. 5.2).
+//!
+//! The motion image and its strips are drawn by [`crate::features::render_rgb`]; this module adds
+//! curve panels below it and draws confusion matrices, with its own 5×7 font (the render
+//! module's is private and lacks `%`, `:` and brackets). Output is 8-bit RGB PNG.
+
+use std::path::Path;
+
+use crate::decode::{self, DecodeOptions, Format};
+use crate::features::{self, render_rgb, FeatureOptions, LabelStrip, MotionImage, RenderOptions, Resampler, RgbCanvas, Scaling};
+use crate::lake::read::SequenceInfo;
+
+use super::contact::{ContactAnalysis, ContactParams};
+use super::vocab::{LabelMap, Target};
+use super::{primitive_per_frame, LabelError, Segment};
+
+/// An RGB drawing surface (row-major, 3 bytes per pixel, white when new).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Canvas {
+    /// Width in pixels.
+    pub width: usize,
+    /// Height in pixels.
+    pub height: usize,
+    /// `height × width × 3` bytes.
+    pub data: Vec<u8>,
+}
+
+/// Horizontal advance of one character of the built-in font, in pixels.
+pub const CHAR_W: usize = 6;
+/// Height of the built-in font, in pixels.
+pub const CHAR_H: usize = 7;
+
+impl Canvas {
+    /// A white canvas.
+    pub fn new(width: usize, height: usize) -> Canvas {
+        Canvas { width, height, data: vec![255; width * height * 3] }
+    }
+
+    /// Takes over a canvas drawn by `features::render`.
+    pub fn from_rgb(c: RgbCanvas) -> Canvas {
+        Canvas { width: c.width, height: c.height, data: c.data }
+    }
+
+    /// Adds `rows` white rows at the bottom (and widens to at least `min_width`).
+    pub fn extend(&mut self, rows: usize, min_width: usize) {
+        let width = self.width.max(min_width);
+        if width != self.width {
+            let mut data = vec![255; width * self.height * 3];
+            for y in 0..self.height {
+                let src = &self.data[y * self.width * 3..(y + 1) * self.width * 3];
+                data[y * width * 3..y * width * 3 + src.len()].copy_from_slice(src);
+            }
+            self.data = data;
+            self.width = width;
+        }
+        self.data.resize((self.height + rows) * self.width * 3, 255);
+        self.height += rows;
+    }
+
+    /// Sets one pixel; outside the canvas is ignored.
+    pub fn put(&mut self, x: usize, y: usize, c: [u8; 3]) {
+        if x < self.width && y < self.height {
+            let i = (y * self.width + x) * 3;
+            self.data[i..i + 3].copy_from_slice(&c);
+        }
+    }
+
+    /// The pixel at (x, y).
+    pub fn pixel(&self, x: usize, y: usize) -> Option<[u8; 3]> {
+        (x < self.width && y < self.height).then(|| {
+            let i = (y * self.width + x) * 3;
+            [self.data[i], self.data[i + 1], self.data[i + 2]]
+        })
+    }
+
+    /// Fills a rectangle.
+    pub fn fill(&mut self, x: usize, y: usize, w: usize, h: usize, c: [u8; 3]) {
+        for yy in y..(y + h).min(self.height) {
+            for xx in x..(x + w).min(self.width) {
+                self.put(xx, yy, c);
+            }
+        }
+    }
+
+    /// A 1 px line (Bresenham).
+    pub fn line(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: [u8; 3]) {
+        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
+        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
+        let (mut x, mut y, mut err) = (x0, y0, dx + dy);
+        loop {
+            if x >= 0 && y >= 0 {
+                self.put(x as usize, y as usize, c);
+            }
+            if x == x1 && y == y1 {
+                break;
+            }
+            let e2 = 2 * err;
+            if e2 >= dy {
+                err += dy;
+                x += sx;
+            }
+            if e2 <= dx {
+                err += dx;
+                y += sy;
+            }
+        }
+    }
+
+    /// Text in the built-in 5×7 font, top-left at (x, y).
+    pub fn text(&mut self, x: usize, y: usize, s: &str, c: [u8; 3]) {
+        for (k, ch) in s.chars().enumerate() {
+            for (row, bits) in glyph(ch).iter().enumerate() {
+                for col in 0..5 {
+                    if bits & (0x10 >> col) != 0 {
+                        self.put(x + k * CHAR_W + col, y + row, c);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Writes the canvas as an 8-bit RGB PNG.
+    pub fn write_png(&self, path: &Path) -> Result<(), LabelError> {
+        let io = |e: String| LabelError::Io { path: path.to_path_buf(), message: e };
+        let w = u32::try_from(self.width).map_err(|_| io("image too wide".into()))?;
+        let h = u32::try_from(self.height).map_err(|_| io("image too tall".into()))?;
+        let file = std::fs::File::create(path).map_err(|e| io(e.to_string()))?;
+        let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), w.max(1), h.max(1));
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().map_err(|e| io(e.to_string()))?;
+        writer.write_image_data(&self.data).map_err(|e| io(e.to_string()))?;
+        writer.finish().map_err(|e| io(e.to_string()))
+    }
+}
+
+/// Width in pixels of `s` in the built-in font.
+pub fn text_width(s: &str) -> usize {
+    s.chars().count() * CHAR_W
+}
+
+/// One line of a [`Panel`]: a value per frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Curve {
+    /// Printed in the panel's key.
+    pub name: String,
+    /// Per frame.
+    pub values: Vec<f32>,
+    /// Line colour.
+    pub colour: [u8; 3],
+}
+
+/// A strip chart under the motion image: curves over frames on a fixed value range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Panel {
+    /// Printed at the top left.
+    pub title: String,
+    /// The lines.
+    pub curves: Vec<Curve>,
+    /// Value at the bottom and the top edge; values outside are clamped.
+    pub range: (f32, f32),
+    /// Dashed horizontal guides (thresholds), in values.
+    pub guides: Vec<f32>,
+}
+
+const PANEL_H: usize = 56;
+const PANEL_GAP: usize = 14;
+
+/// Draws a motion image with label strips and legend ([`render_rgb`]), then curve panels below.
+pub fn take_canvas(
+    image: &MotionImage,
+    strips: &[LabelStrip],
+    legend: &[(&str, [u8; 3])],
+    panels: &[Panel],
+    px_per_frame: usize,
+) -> Result<Canvas, LabelError> {
+    let options = RenderOptions { px_per_frame: px_per_frame.max(1), strip_height: 14 };
+    let rgb = render_rgb(image, strips, legend, &options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))?;
+    let mut canvas = Canvas::from_rgb(rgb);
+    let px = options.px_per_frame;
+    let plot_w = image.frames * px;
+    for panel in panels {
+        let top = canvas.height + PANEL_GAP;
+        canvas.extend(PANEL_GAP + PANEL_H, plot_w);
+        let (lo, hi) = panel.range;
+        let span = if hi > lo { hi - lo } else { 1.0 };
+        let y_of = |v: f32| -> i64 {
+            let u = ((v - lo) / span).clamp(0.0, 1.0);
+            (top + PANEL_H - 1) as i64 - (u * (PANEL_H - 1) as f32).round() as i64
+        };
+        canvas.fill(0, top, plot_w, PANEL_H, [248, 248, 248]);
+        for g in &panel.guides {
+            let y = y_of(*g);
+            for x in (0..plot_w).step_by(4) {
+                canvas.put(x, y as usize, [150, 150, 150]);
+                canvas.put(x + 1, y as usize, [150, 150, 150]);
+            }
+        }
+        for c in &panel.curves {
+            let mut prev: Option<(i64, i64)> = None;
+            for (f, v) in c.values.iter().enumerate().take(image.frames) {
+                if !v.is_finite() {
+                    prev = None;
+                    continue;
+                }
+                let p = ((f * px + px / 2) as i64, y_of(*v));
+                if let Some(q) = prev {
+                    canvas.line(q.0, q.1, p.0, p.1, c.colour);
+                } else {
+                    canvas.put(p.0 as usize, p.1 as usize, c.colour);
+                }
+                prev = Some(p);
+            }
+        }
+        // Title and key on a white box, top left.
+        let mut key = panel.title.clone();
+        for c in &panel.curves {
+            key.push_str("  ");
+            key.push_str(&c.name);
+        }
+        canvas.fill(0, top - PANEL_GAP + 3, text_width(&key) + 4, CHAR_H + 2, [255, 255, 255]);
+        canvas.text(2, top - PANEL_GAP + 4, &panel.title, [0, 0, 0]);
+        let mut x = 2 + text_width(&panel.title) + 2 * CHAR_W;
+        for c in &panel.curves {
+            canvas.text(x, top - PANEL_GAP + 4, &c.name, c.colour);
+            x += text_width(&c.name) + 2 * CHAR_W;
+        }
+    }
+    Ok(canvas)
+}
+
+/// Draws a confusion matrix as thesis Fig. 5.2: rows = reference (true) classes, columns =
+/// candidate (predicted) classes, each cell shaded by its share of the row and printed as a
+/// percentage with the frame count below.
+///
+/// `counts[r][c]` = frames of reference class `r` given class `c`; an optional extra last column
+/// (`counts[r].len() == classes.len() + 1`) is drawn as "unlabelled".
+pub fn confusion_canvas(counts: &[Vec<u64>], classes: &[String], title: &str) -> Canvas {
+    let n = classes.len();
+    let extra = counts.iter().any(|r| r.len() > n);
+    let cols = n + extra as usize;
+    let row_names: Vec<String> = classes.iter().enumerate().map(|(i, c)| format!("{i} {c}")).collect();
+    let (left, top) = confusion_origin(&row_names);
+    let width = (left + cols * CELL + 20).max(text_width(title) + 20);
+    let height = top + n * CELL + 40;
+    let mut c = Canvas::new(width, height);
+    c.text(10, 8, title, [0, 0, 0]);
+    c.text(left, 24, "candidate (predicted)", [60, 60, 60]);
+    // Vertical axis caption, one letter per line.
+    for (k, ch) in "reference".chars().enumerate() {
+        c.text(2, top + 4 + k * (CHAR_H + 2), &ch.to_string(), [60, 60, 60]);
+    }
+    for r in 0..n {
+        let row = counts.get(r).cloned().unwrap_or_default();
+        let total: u64 = row.iter().sum();
+        let y = top + r * CELL;
+        c.text(left - 6 - text_width(&row_names[r]), y + CELL / 2 - 3, &row_names[r], [0, 0, 0]);
+        for col in 0..cols {
+            let v = row.get(col).copied().unwrap_or(0);
+            let share = if total > 0 { v as f64 / total as f64 } else { 0.0 };
+            // White → dark blue, as matplotlib's Blues.
+            let shade = |lo: f64, hi: f64| (lo + (hi - lo) * share).round() as u8;
+            let bg = [shade(247.0, 8.0), shade(251.0, 48.0), shade(255.0, 107.0)];
+            let x = left + col * CELL;
+            c.fill(x, y, CELL - 1, CELL - 1, bg);
+            let fg = if share > 0.5 { [255, 255, 255] } else { [0, 0, 0] };
+            let pct = if total > 0 { format!("{:.1}", 100.0 * share) } else { "-".into() };
+            c.text(x + (CELL - text_width(&pct)) / 2, y + CELL / 2 - 8, &pct, fg);
+            let cnt = compact(v);
+            c.text(x + (CELL - text_width(&cnt)) / 2, y + CELL / 2 + 3, &cnt, fg);
+        }
+    }
+    for col in 0..cols {
+        let label = if col < n { col.to_string() } else { "unl".to_string() };
+        c.text(left + col * CELL + (CELL - text_width(&label)) / 2, top + n * CELL + 6, &label, [0, 0, 0]);
+    }
+    c.text(left, top + n * CELL + 22, "cells: % of the reference row, frames", [90, 90, 90]);
+    c
+}
+
+const CELL: usize = 46;
+
+/// Rows of the motion image in take pictures (the model's 224 would dwarf the strips).
+pub const PICTURE_IMAGE_HEIGHT: usize = 76;
+
+/// Decodes a take's source file again and makes its motion image (canonical joints, body frame,
+/// per-take scaling) at `height` rows.
+pub fn take_motion_image(info: &SequenceInfo, height: usize) -> Result<MotionImage, LabelError> {
+    let path = Path::new(&info.source_path);
+    let fail = |m: String| LabelError::Invalid(format!("{}: {m}", info.source_path));
+    let format = Format::from_path(path).ok_or_else(|| fail("not a .bvh, .gltf or .glb file".into()))?;
+    let bytes = std::fs::read(path).map_err(|e| LabelError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    let options = DecodeOptions { gltf_fps: if info.fps > 0.0 { info.fps } else { 30.0 }, ..DecodeOptions::default() };
+    let takes = decode::decode(format, &bytes, path, &options).map_err(|e| fail(e.to_string()))?;
+    let take = takes.into_iter().find(|t| t.clip == info.clip).ok_or_else(|| fail(format!("no clip '{}' in the file any more", info.clip)))?;
+    let mapping = features::map_take(&take.skeleton, &take.motion, None).map_err(|e| fail(e.to_string()))?;
+    let positions = features::canonical_positions(&take.skeleton, &take.motion, &mapping, &FeatureOptions::default())
+        .map_err(|e| fail(e.to_string()))?;
+    let resampler = Resampler::new(height).ok_or_else(|| fail(format!("bad image height {height}")))?;
+    let (image, _) = features::motion_image(&positions, &Scaling::PerTake, &resampler).map_err(|e| fail(e.to_string()))?;
+    Ok(image)
+}
+
+/// Colours of the contact strips: foot down, foot up.
+const FOOT_DOWN: [u8; 3] = [40, 40, 40];
+const FOOT_UP: [u8; 3] = [236, 236, 236];
+const LEFT_COLOUR: [u8; 3] = [0, 114, 178];
+const RIGHT_COLOUR: [u8; 3] = [213, 94, 0];
+
+/// Per-frame class indices of segments under a map (`None`: unlabelled or ignored).
+pub fn class_strip(name: &str, segments: &[Segment], frames: usize, map: &LabelMap) -> LabelStrip {
+    let per_frame = primitive_per_frame(segments, frames)
+        .into_iter()
+        .map(|p| match p.and_then(|p| map.map(p)) {
+            Some(Target::Class(c)) => Some(c),
+            _ => None,
+        })
+        .collect();
+    LabelStrip { name: name.to_string(), per_frame }
+}
+
+/// A picture of one take: the motion image, one strip per label source (classes of `map`), and
+/// with `analysis` the two contact strips and panels of foot height, foot speed, root speed and
+/// heading with the thresholds of `params` as dashed guides.
+pub fn take_picture(
+    image: &MotionImage,
+    sources: &[(String, Vec<Segment>)],
+    map: &LabelMap,
+    analysis: Option<(&ContactAnalysis, &ContactParams)>,
+    px_per_frame: usize,
+) -> Result<Canvas, LabelError> {
+    let frames = image.frames;
+    let mut legend = map.legend();
+    let down = legend.len();
+    let mut strips: Vec<LabelStrip> = sources.iter().map(|(name, segs)| class_strip(name, segs, frames, map)).collect();
+    let mut panels = Vec::new();
+    if let Some((a, p)) = analysis {
+        legend.push(("foot down", FOOT_DOWN));
+        legend.push(("foot up", FOOT_UP));
+        for (s, name) in ["left foot", "right foot"].into_iter().enumerate() {
+            let per_frame = (0..frames).map(|t| a.contact[s].get(t).map(|&c| if c { down } else { down + 1 })).collect();
+            strips.push(LabelStrip { name: name.to_string(), per_frame });
+        }
+        let pair = |v: &[Vec<f32>; 2]| {
+            vec![
+                Curve { name: "left".into(), values: v[0].clone(), colour: LEFT_COLOUR },
+                Curve { name: "right".into(), values: v[1].clone(), colour: RIGHT_COLOUR },
+            ]
+        };
+        panels.push(Panel {
+            title: "foot height (leg lengths)".into(),
+            curves: pair(&a.foot_height),
+            range: (0.0, 0.3),
+            guides: vec![p.height_on, p.height_off],
+        });
+        panels.push(Panel { title: "foot speed (l/s)".into(), curves: pair(&a.foot_speed), range: (0.0, 3.0), guides: vec![p.speed_on, p.speed_off] });
+        panels.push(Panel {
+            title: "root speed (l/s)".into(),
+            curves: vec![Curve { name: "root".into(), values: a.root_speed.clone(), colour: [0, 0, 0] }],
+            range: (0.0, 2.0),
+            guides: vec![p.stand_root_speed],
+        });
+        let deg: Vec<f32> = a.heading.iter().map(|h| h.to_degrees()).collect();
+        let lo = deg.iter().copied().fold(f32::INFINITY, f32::min);
+        let hi = deg.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let (lo, hi) = if hi - lo < 90.0 { ((lo + hi) / 2.0 - 45.0, (lo + hi) / 2.0 + 45.0) } else { (lo, hi) };
+        panels.push(Panel {
+            title: format!("heading (deg, {lo:.0} to {hi:.0})"),
+            curves: vec![Curve { name: "root".into(), values: deg, colour: [0, 158, 115] }],
+            range: (lo, hi),
+            guides: Vec::new(),
+        });
+    }
+    take_canvas(image, &strips, &legend, &panels, px_per_frame)
+}
+
+/// Top-left corner of the first cell.
+fn confusion_origin(row_names: &[String]) -> (usize, usize) {
+    let name_w = row_names.iter().map(|s| text_width(s)).max().unwrap_or(0) + 8;
+    (name_w + 14, 40)
+}
+
+/// 1234 → "1234", 12345 → "12.3k", 1234567 → "1.2m".
+fn compact(v: u64) -> String {
+    match v {
+        0..=9_999 => v.to_string(),
+        10_000..=999_999 => format!("{:.1}k", v as f64 / 1e3),
+        _ => format!("{:.1}m", v as f64 / 1e6),
+    }
+}
+
+/// 5×7 glyph rows, bit 4 = leftmost column. Capitals print as lowercase; unknown characters as
+/// a hollow box.
+fn glyph(c: char) -> [u8; 7] {
+    match c.to_ascii_lowercase() {
+        'a' => [0x00, 0x00, 0x0E, 0x01, 0x0F, 0x11, 0x0F],
+        'b' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x1E],
+        'c' => [0x00, 0x00, 0x0E, 0x10, 0x10, 0x11, 0x0E],
+        'd' => [0x01, 0x01, 0x0D, 0x13, 0x11, 0x11, 0x0F],
+        'e' => [0x00, 0x00, 0x0E, 0x11, 0x1F, 0x10, 0x0E],
+        'f' => [0x06, 0x09, 0x08, 0x1C, 0x08, 0x08, 0x08],
+        'g' => [0x00, 0x0F, 0x11, 0x11, 0x0F, 0x01, 0x0E],
+        'h' => [0x10, 0x10, 0x16, 0x19, 0x11, 0x11, 0x11],
+        'i' => [0x04, 0x00, 0x0C, 0x04, 0x04, 0x04, 0x0E],
+        'j' => [0x02, 0x00, 0x06, 0x02, 0x02, 0x12, 0x0C],
+        'k' => [0x10, 0x10, 0x12, 0x14, 0x18, 0x14, 0x12],
+        'l' => [0x0C, 0x04, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        'm' => [0x00, 0x00, 0x1A, 0x15, 0x15, 0x11, 0x11],
+        'n' => [0x00, 0x00, 0x16, 0x19, 0x11, 0x11, 0x11],
+        'o' => [0x00, 0x00, 0x0E, 0x11, 0x11, 0x11, 0x0E],
+        'p' => [0x00, 0x00, 0x1E, 0x11, 0x1E, 0x10, 0x10],
+        'q' => [0x00, 0x00, 0x0D, 0x13, 0x0F, 0x01, 0x01],
+        'r' => [0x00, 0x00, 0x16, 0x19, 0x10, 0x10, 0x10],
+        's' => [0x00, 0x00, 0x0E, 0x10, 0x0E, 0x01, 0x1E],
+        't' => [0x08, 0x08, 0x1C, 0x08, 0x08, 0x09, 0x06],
+        'u' => [0x00, 0x00, 0x11, 0x11, 0x11, 0x13, 0x0D],
+        'v' => [0x00, 0x00, 0x11, 0x11, 0x11, 0x0A, 0x04],
+        'w' => [0x00, 0x00, 0x11, 0x11, 0x15, 0x15, 0x0A],
+        'x' => [0x00, 0x00, 0x11, 0x0A, 0x04, 0x0A, 0x11],
+        'y' => [0x00, 0x00, 0x11, 0x11, 0x0F, 0x01, 0x0E],
+        'z' => [0x00, 0x00, 0x1F, 0x02, 0x04, 0x08, 0x1F],
+        '0' => [0x0E, 0x11, 0x13, 0x15, 0x19, 0x11, 0x0E],
+        '1' => [0x04, 0x0C, 0x04, 0x04, 0x04, 0x04, 0x0E],
+        '2' => [0x0E, 0x11, 0x01, 0x02, 0x04, 0x08, 0x1F],
+        '3' => [0x1F, 0x02, 0x04, 0x02, 0x01, 0x11, 0x0E],
+        '4' => [0x02, 0x06, 0x0A, 0x12, 0x1F, 0x02, 0x02],
+        '5' => [0x1F, 0x10, 0x1E, 0x01, 0x01, 0x11, 0x0E],
+        '6' => [0x06, 0x08, 0x10, 0x1E, 0x11, 0x11, 0x0E],
+        '7' => [0x1F, 0x01, 0x02, 0x04, 0x08, 0x08, 0x08],
+        '8' => [0x0E, 0x11, 0x11, 0x0E, 0x11, 0x11, 0x0E],
+        '9' => [0x0E, 0x11, 0x11, 0x0F, 0x01, 0x02, 0x0C],
+        '_' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x00, 0x1F],
+        '-' => [0x00, 0x00, 0x00, 0x1F, 0x00, 0x00, 0x00],
+        '.' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x0C, 0x0C],
+        ',' => [0x00, 0x00, 0x00, 0x00, 0x0C, 0x04, 0x08],
+        ':' => [0x00, 0x0C, 0x0C, 0x00, 0x0C, 0x0C, 0x00],
+        '%' => [0x18, 0x19, 0x02, 0x04, 0x08, 0x13, 0x03],
+        '/' => [0x00, 0x01, 0x02, 0x04, 0x08, 0x10, 0x00],
+        '(' => [0x02, 0x04, 0x08, 0x08, 0x08, 0x04, 0x02],
+        ')' => [0x08, 0x04, 0x02, 0x02, 0x02, 0x04, 0x08],
+        '[' => [0x0E, 0x08, 0x08, 0x08, 0x08, 0x08, 0x0E],
+        ']' => [0x0E, 0x02, 0x02, 0x02, 0x02, 0x02, 0x0E],
+        '+' => [0x00, 0x04, 0x04, 0x1F, 0x04, 0x04, 0x00],
+        '=' => [0x00, 0x00, 0x1F, 0x00, 0x1F, 0x00, 0x00],
+        '@' => [0x0E, 0x11, 0x17, 0x15, 0x17, 0x10, 0x0E],
+        '<' => [0x02, 0x04, 0x08, 0x10, 0x08, 0x04, 0x02],
+        '>' => [0x08, 0x04, 0x02, 0x01, 0x02, 0x04, 0x08],
+        '\'' => [0x04, 0x04, 0x08, 0x00, 0x00, 0x00, 0x00],
+        ' ' => [0x00; 7],
+        _ => [0x1F, 0x11, 0x11, 0x11, 0x11, 0x11, 0x1F],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn glyphs_fit_and_differ() {
+        let chars = "abcdefghijklmnopqrstuvwxyz0123456789_-.,:%/()[]+=@<>' ";
+        for ch in chars.chars() {
+            assert!(glyph(ch).iter().all(|r| *r < 0x20), "{ch}");
+        }
+        let mut seen: Vec<[u8; 7]> = chars.chars().map(glyph).collect();
+        seen.sort();
+        seen.dedup();
+        assert_eq!(seen.len(), chars.chars().count(), "two characters share a glyph");
+    }
+
+    #[test]
+    fn confusion_cells_are_shaded_by_row_share() {
+        let counts = vec![vec![90, 10], vec![0, 50]];
+        let classes = ["none".to_string(), "left_step".to_string()];
+        let c = confusion_canvas(&counts, &classes, "t");
+        let (left, top) = confusion_origin(&["0 none".into(), "1 left_step".into()]);
+        let at = |col: usize, row: usize| c.pixel(left + col * CELL + 1, top + row * CELL + 1).unwrap();
+        // Row 0: 90 % cell dark, 10 % cell light; row 1: 0 % cell white-ish, 100 % darkest.
+        assert!(at(0, 0)[0] < 60, "{:?}", at(0, 0));
+        assert!(at(1, 0)[0] > 200, "{:?}", at(1, 0));
+        assert!(at(0, 1)[0] > 240, "{:?}", at(0, 1));
+        assert_eq!(at(1, 1), [8, 48, 107]);
+    }
+
+    #[test]
+    fn extend_keeps_pixels() {
+        let mut c = Canvas::new(3, 2);
+        c.put(2, 1, [1, 2, 3]);
+        c.extend(4, 5);
+        assert_eq!((c.width, c.height), (5, 6));
+        assert_eq!(c.pixel(2, 1), Some([1, 2, 3]));
+        assert_eq!(c.pixel(4, 5), Some([255, 255, 255]));
+    }
+}
