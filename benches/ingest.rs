@@ -3,7 +3,8 @@
 //! Rows:
 //! - `bvh_anim parse` — the bvh_anim crate parsing the BVH files (the bar to beat), in memory;
 //! - `decode + FK` — motionlake's BVH decoder plus forward kinematics, in memory;
-//! - `index` — `motionlake index` end to end: crawl, read, decode, FK, Parquet (zstd), publish.
+//! - `index` — `motionlake index` end to end: crawl, read, decode, FK, Parquet (zstd), publish;
+//!   once without the feature stage and once with it (canonical mapping + motion images).
 //!
 //! Each figure is the best of several repetitions at 1 and 2 threads. Run with `make bench` or
 //! `cargo bench --bench ingest`; set `MOTIONLAKE_BENCH_ROOTS` (colon-separated) to measure other data.
@@ -13,7 +14,7 @@ use std::time::Instant;
 
 use indicatif::ProgressBar;
 use motionlake::decode::{bvh, DecodeOptions};
-use motionlake::index::{self, IndexOptions};
+use motionlake::index::{self, FeatureConfig, IndexOptions};
 use motionlake::kinematics;
 use motionlake::limits::Limits;
 use rayon::prelude::*;
@@ -89,16 +90,18 @@ fn main() {
         let mb = bvh_bytes as f64 / 1e6;
         println!("| bvh_anim parse | {threads} | {:.0} | {:.0} | 1.00 |", mb / t_oracle, frames_oracle as f64 / t_oracle);
         println!("| decode + FK (BVH) | {threads} | {:.0} | {:.0} | {:.2} |", mb / t_ours, frames_ours as f64 / t_ours, t_oracle / t_ours);
-        let tmp = tempfile::tempdir().expect("tempdir");
-        let options = IndexOptions { jobs: threads, decode: DecodeOptions::default() };
-        let (t_index, frames_index) = best(|| {
-            let s = index::run(&roots, &tmp.path().join("lake"), &options, &ProgressBar::hidden()).expect("index");
-            s.frames
-        });
-        println!(
-            "| index end to end (all files, to Parquet) | {threads} | {:.0} | {:.0} | |",
-            all_bytes as f64 / 1e6 / t_index,
-            frames_index as f64 / t_index
-        );
+        for (label, features) in [("index, no images (--no-images)", None), ("index with motion images", Some(FeatureConfig::default()))] {
+            let tmp = tempfile::tempdir().expect("tempdir");
+            let options = IndexOptions { jobs: threads, decode: DecodeOptions::default(), features };
+            let (t_index, frames_index) = best(|| {
+                let s = index::run(&roots, &tmp.path().join("lake"), &options, &ProgressBar::hidden()).expect("index");
+                s.frames
+            });
+            println!(
+                "| {label}: end to end, all files, to Parquet | {threads} | {:.0} | {:.0} | |",
+                all_bytes as f64 / 1e6 / t_index,
+                frames_index as f64 / t_index
+            );
+        }
     }
 }

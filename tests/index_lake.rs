@@ -16,7 +16,7 @@ use motionlake::lake::Lake;
 use common::{rows, strings};
 
 fn index(roots: &[PathBuf], lake: &Path, jobs: usize) -> IndexSummary {
-    let options = IndexOptions { jobs, decode: Default::default() };
+    let options = IndexOptions { jobs, ..IndexOptions::default() };
     index::run(roots, lake, &options, &ProgressBar::hidden()).expect("index run")
 }
 
@@ -203,6 +203,89 @@ fn whole_corpus_indexes_without_a_single_error() {
     // 174 Bandai takes + 15 permissive BVH files, plus one take per glTF animation (14 + 1 + 1).
     assert_eq!(s.files, 174 + 12 + 3);
     assert_eq!(s.takes, 174 + 12 + 16);
+    // Every rig maps onto the canonical joints except RiggedSimple, a two-joint cylinder.
+    assert_eq!(s.takes_unmapped, 1);
+    assert_eq!(s.takes_mapped, s.takes - 1);
+}
+
+#[test]
+fn motion_images_cover_every_frame_of_every_mapped_take() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let s = index(&[common::sample_data()], &lake_dir, 2);
+    let lake = Lake::open(&lake_dir).unwrap();
+    let seqs = motionlake::lake::read::sequences(&lake).unwrap();
+    let seq_batches = lake.read_table("sequences").unwrap();
+    let status = strings(&seq_batches, "mapping_status");
+    let ids = strings(&seq_batches, "sequence_id");
+    let mapped: HashSet<String> = ids.iter().zip(&status).filter(|(_, st)| st.as_deref() == Some("mapped")).map(|(i, _)| i.clone().unwrap()).collect();
+    assert_eq!(mapped.len() as u64, s.takes_mapped);
+    let unmapped: Vec<_> = seqs.iter().filter(|q| q.ok && !mapped.contains(&q.sequence_id)).map(|q| q.source_path.as_str()).collect();
+    assert_eq!(unmapped, ["sample_data/gltf/RiggedSimple.gltf"].map(|p| common::sample_data().parent().unwrap().join(p).to_string_lossy().replace('\\', "/")).iter().map(|s| s.as_str()).collect::<Vec<_>>());
+
+    let images = lake.read_table("motion_images").unwrap();
+    let mut per_take: HashMap<String, usize> = HashMap::new();
+    for b in &images {
+        let px = b.column_by_name("pixels").unwrap().as_any().downcast_ref::<arrow_array::BinaryArray>().unwrap();
+        let local = b.column_by_name("local_positions").unwrap().as_any().downcast_ref::<ListArray>().unwrap();
+        for i in 0..b.num_rows() {
+            assert_eq!(px.value(i).len(), 224 * 3);
+            assert_eq!(local.value_length(i), 57);
+        }
+    }
+    for id in strings(&images, "sequence_id") {
+        *per_take.entry(id.unwrap()).or_default() += 1;
+    }
+    for q in &seqs {
+        if mapped.contains(&q.sequence_id) {
+            assert_eq!(per_take.get(&q.sequence_id), Some(&q.frame_count), "{}", q.source_path);
+        }
+    }
+    let maps = lake.read_table("joint_maps").unwrap();
+    assert_eq!(rows(&maps), 19 * mapped.len());
+    let canon = strings(&maps, "canonical_joint");
+    assert_eq!(canon[0].as_deref(), Some("hips"));
+    assert_eq!(canon[18].as_deref(), Some("right_foot"));
+
+    // The image of a take read back equals the one the feature stage computes from the file.
+    let walk = seqs.iter().find(|q| q.source_path.ends_with("16_27.bvh")).unwrap();
+    let got = motionlake::lake::read::motion_image(&lake, &walk.sequence_id).unwrap().unwrap();
+    let take = motionlake::decode::bvh::decode(&fs::read(common::sample_data().join("cmu/16_27.bvh")).unwrap(), &Default::default()).unwrap();
+    let mapping = motionlake::features::map_take(&take.skeleton, &take.motion, None).unwrap();
+    let pos = motionlake::features::canonical_positions(&take.skeleton, &take.motion, &mapping, &Default::default()).unwrap();
+    let resampler = motionlake::features::Resampler::new(224).unwrap();
+    let (want, _) = motionlake::features::motion_image(&pos, &motionlake::features::Scaling::PerTake, &resampler).unwrap();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn no_images_skips_the_feature_stage() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake_dir = tmp.path().join("lake");
+    let options = IndexOptions { jobs: 1, decode: Default::default(), features: None };
+    let s = index::run(&[common::sample_data().join("games105")], &lake_dir, &options, &ProgressBar::hidden()).unwrap();
+    assert_eq!(s.takes_mapped + s.takes_unmapped, 0);
+    let lake = Lake::open(&lake_dir).unwrap();
+    assert_eq!(rows(&lake.read_table("motion_images").unwrap()), 0);
+    assert!(strings(&lake.read_table("sequences").unwrap(), "mapping_status").iter().all(|m| m.is_none()));
+}
+
+#[test]
+fn render_draws_the_image_with_one_strip_per_source() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = tmp.path().join("lake");
+    index(&[common::sample_data().join("cmu/16_27.bvh")], &lake, 1);
+    let png_path = tmp.path().join("walk.png");
+    let out = bin().args(["render", "--sequence", "16_27", "--px-per-frame", "2", "-o"]).arg(&png_path).arg("--lake").arg(&lake).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let decoder = png::Decoder::new(std::io::BufReader::new(fs::File::open(&png_path).unwrap()));
+    let reader = decoder.read_info().unwrap();
+    let info = reader.info();
+    assert_eq!(info.width, 244 * 2);
+    assert!(info.height > 224, "image plus legend");
+    let missing = bin().args(["render", "--sequence", "no-such-take", "-o"]).arg(&png_path).arg("--lake").arg(&lake).output().unwrap();
+    assert_eq!(missing.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("no take matches"));
 }
 
 #[test]

@@ -1,6 +1,7 @@
 //! Subcommands, one file each.
 
 mod index;
+mod ranges;
 mod render;
 
 use std::process::ExitCode;
@@ -32,6 +33,8 @@ pub enum Command {
     Index(index::IndexArgs),
     /// Draw a take's motion image as a PNG, with label strips under it.
     Render(render::RenderArgs),
+    /// Compute dataset-level motion-image ranges over a lake (for --scaling dataset).
+    Ranges(ranges::RangesArgs),
 }
 
 /// Runs one parsed command line.
@@ -39,5 +42,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
         Command::Index(args) => index::run(args),
         Command::Render(args) => render::run(args),
+        Command::Ranges(args) => ranges::run(args),
     }
 }

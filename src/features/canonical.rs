@@ -555,8 +555,11 @@ pub fn map_skeleton(skeleton: &Skeleton, overrides: Option<&MappingOverrides>) -
     map_with(skeleton, &[rest_pose(skeleton)], &MapOptions { overrides, ..MapOptions::default() })
 }
 
-/// Maps a skeleton, checking sides in the rest pose, then in frames 0, ¼, ½ and ¾ of the motion
-/// until one pose is conclusive.
+/// Frames of a take (evenly spread) that vote on the sides, besides the rest pose.
+const SIDE_POSES: usize = 8;
+
+/// Maps a skeleton, checking sides by a majority of the rest pose and [`SIDE_POSES`] frames spread
+/// over the motion.
 pub fn map_take(
     skeleton: &Skeleton,
     motion: &Motion,
@@ -564,13 +567,13 @@ pub fn map_take(
 ) -> Result<CanonicalMapping, Unmapped> {
     let mut poses = vec![rest_pose(skeleton)];
     let frames = motion.frame_count();
-    let mut picked: Vec<usize> = [0, frames / 4, frames / 2, 3 * frames / 4].into_iter().filter(|&f| f < frames).collect();
+    let mut picked: Vec<usize> = (0..SIDE_POSES).map(|k| k * frames / SIDE_POSES).filter(|&f| f < frames).collect();
     picked.dedup();
     poses.extend(picked.into_iter().filter_map(|f| frame_pose(skeleton, motion, f)));
     map_with(skeleton, &poses, &MapOptions { overrides, ..MapOptions::default() })
 }
 
-/// Maps a skeleton, checking sides in the first conclusive pose of `poses`. See the module doc.
+/// Maps a skeleton, checking sides by a clear majority of the conclusive poses in `poses`. See the module doc.
 pub fn map_with(skeleton: &Skeleton, poses: &[ReferencePose], options: &MapOptions) -> Result<CanonicalMapping, Unmapped> {
     let all_missing = || CanonicalJoint::ALL.to_vec();
     let topo = Topology::new(skeleton).map_err(|reason| Unmapped { reason, missing: all_missing() })?;

@@ -489,6 +489,7 @@ fn lateral(
     hips: Vec3,
     head: Vec3,
     thigh: [Vec3; 2],
+    knee: [Vec3; 2],
     ankle: [Option<Vec3>; 2],
     foot: [Option<Vec3>; 2],
     shoulder: [Vec3; 2],
@@ -505,15 +506,29 @@ fn lateral(
     if (head - hips).dot(up) < 0.15 * leg || (hips - low).dot(up) < 0.5 * leg {
         return Err("the pose is not upright along the up axis".into());
     }
-    let mut toes = Vec3::ZERO;
-    for (a, f) in ankle.iter().zip(&foot) {
-        if let (Some(a), Some(f)) = (a, f) {
-            toes += *f - *a;
+    // Knees bend forward, whatever the motion: the knee's offset from the thigh–ankle line is
+    // the most reliable forward. The toes are the fallback for straight legs; alone they mislead
+    // in runs and dashes, where a swinging foot points down and back.
+    let mut bend = Vec3::ZERO;
+    for ((t, k), a) in thigh.iter().zip(&knee).zip(&ankle) {
+        if let Some(a) = a {
+            bend += *k - (*t + *a) * 0.5;
         }
     }
-    let forward = toes - up * toes.dot(up);
+    let bend = bend - up * bend.dot(up);
+    let forward = if bend.length() >= 0.05 * leg {
+        bend
+    } else {
+        let mut toes = Vec3::ZERO;
+        for (a, f) in ankle.iter().zip(&foot) {
+            if let (Some(a), Some(f)) = (a, f) {
+                toes += *f - *a;
+            }
+        }
+        toes - up * toes.dot(up)
+    };
     if forward.length() < 0.05 * leg {
-        return Err("the feet show no forward direction".into());
+        return Err("neither knees nor feet show a forward direction".into());
     }
     let left = up.cross(forward).normalize();
     Ok(((thigh[0] - thigh[1]).dot(left), (shoulder[0] - shoulder[1]).dot(left), 0.02 * leg))
@@ -523,6 +538,7 @@ struct Probe {
     hips: Source,
     head: Source,
     thigh: [Source; 2],
+    knee: [Source; 2],
     ankle: [Option<Source>; 2],
     foot: [Option<Source>; 2],
     shoulder: [Source; 2],
@@ -533,7 +549,7 @@ impl Probe {
         let p = |s: &Source| s.point(world);
         let pair = |s: &[Source; 2]| [p(&s[0]), p(&s[1])];
         let opt = |s: &[Option<Source>; 2]| [s[0].map(|x| p(&x)), s[1].map(|x| p(&x))];
-        lateral(up, p(&self.hips), p(&self.head), pair(&self.thigh), opt(&self.ankle), opt(&self.foot), pair(&self.shoulder))
+        lateral(up, p(&self.hips), p(&self.head), pair(&self.thigh), pair(&self.knee), opt(&self.ankle), opt(&self.foot), pair(&self.shoulder))
     }
 }
 
@@ -549,11 +565,14 @@ fn side_verdict(s: &[Source; CANONICAL_COUNT], topo: &Topology, poses: &[(&str, 
         hips: g(CJ::Hips),
         head: g(CJ::Head),
         thigh: [thigh_of(topo, &g(CJ::LeftKnee)), thigh_of(topo, &g(CJ::RightKnee))],
+        knee: [g(CJ::LeftKnee), g(CJ::RightKnee)],
         ankle: [Some(g(CJ::LeftAnkle)), Some(g(CJ::RightAnkle))],
         foot: [Some(g(CJ::LeftFoot)), Some(g(CJ::RightFoot))],
         shoulder: [g(CJ::LeftShoulder), g(CJ::RightShoulder)],
     };
+    // Every conclusive pose votes, and a side needs a clear majority: one odd pose must not decide.
     let mut why = Vec::new();
+    let (mut agree, mut swapped, mut conflict) = (Vec::new(), Vec::new(), Vec::new());
     for (label, world) in poses {
         match probe.measure(world, up) {
             Err(e) => why.push(format!("{label}: {e}")),
@@ -562,12 +581,25 @@ fn side_verdict(s: &[Source; CANONICAL_COUNT], topo: &Topology, poses: &[(&str, 
                 let arms = if da > thr { 1 } else if da < -thr { -1 } else { 0 };
                 match (legs, arms) {
                     (0, 0) => why.push(format!("{label}: left and right limbs are not apart sideways")),
-                    (1, 1) | (1, 0) | (0, 1) => return Verdict::Agree(label.to_string()),
-                    (-1, -1) | (-1, 0) | (0, -1) => return Verdict::Swapped(label.to_string()),
-                    _ => return Verdict::Conflict(format!("{label} (legs and arms disagree)")),
+                    (1, 1) | (1, 0) | (0, 1) => agree.push(label.to_string()),
+                    (-1, -1) | (-1, 0) | (0, -1) => swapped.push(label.to_string()),
+                    _ => conflict.push(format!("{label} (legs and arms disagree)")),
                 }
             }
         }
+    }
+    let (a, s, c) = (agree.len(), swapped.len(), conflict.len());
+    if a > s + c {
+        return Verdict::Agree(agree.join(", "));
+    }
+    if s > a + c {
+        return Verdict::Swapped(swapped.join(", "));
+    }
+    if a + s + c > 0 {
+        let mut all = conflict;
+        all.extend(agree.into_iter().map(|l| format!("{l} (agrees)")));
+        all.extend(swapped.into_iter().map(|l| format!("{l} (swapped)")));
+        return Verdict::Conflict(format!("no clear majority of poses: {}", all.join(", ")));
     }
     if why.is_empty() {
         why.push("no reference pose".into());
@@ -910,6 +942,7 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
                 hips: Source::Joint(hips),
                 head: p.sources[CJ::Head.index()].unwrap_or(Source::Joint(hips)),
                 thigh: [thigh_of(topo, &knee(&leg_limbs[0])), thigh_of(topo, &knee(&leg_limbs[1]))],
+                knee: [knee(&leg_limbs[0]), knee(&leg_limbs[1])],
                 ankle: [get(&leg_limbs[0], 2), get(&leg_limbs[1], 2)],
                 foot: [get(&leg_limbs[0], 3), get(&leg_limbs[1], 3)],
                 shoulder: [get(&arm_limbs[0], 0), get(&arm_limbs[1], 0)].map(|s| s.unwrap_or(Source::Joint(0))),

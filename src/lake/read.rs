@@ -184,3 +184,52 @@ pub fn motion_image(lake: &Lake, sequence_id: &str) -> Result<Option<crate::feat
     let pixels = columns.into_iter().flat_map(|(_, p)| p).collect();
     Ok(Some(crate::features::MotionImage { height: bytes / 3, frames, pixels }))
 }
+
+/// The canonical positions of every mapped take (from `motion_images.local_positions`, with the
+/// leg length and local frame recorded in `sequences`), by `sequence_id`.
+pub fn canonical_positions(lake: &Lake) -> Result<HashMap<String, crate::features::CanonicalPositions>, LakeError> {
+    use crate::features::{CanonicalPositions, LocalFrame};
+    let mut info: HashMap<String, (f32, LocalFrame)> = HashMap::new();
+    for b in lake.read_table("sequences")? {
+        let t = "sequences";
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let leg = column::<Float64Array>(&b, t, "leg_length")?;
+        let frame = column::<StringArray>(&b, t, "image_frame")?;
+        for i in 0..b.num_rows() {
+            let f = match frame.is_valid(i).then(|| frame.value(i)) {
+                Some("root") => LocalFrame::Root,
+                Some("body") => LocalFrame::Body,
+                Some("heading") => LocalFrame::Heading,
+                _ => continue,
+            };
+            info.insert(id.value(i).to_string(), (if leg.is_valid(i) { leg.value(i) as f32 } else { 0.0 }, f));
+        }
+    }
+    let t = "motion_images";
+    let mut parts: HashMap<String, Vec<(i32, Vec<f32>)>> = HashMap::new();
+    for b in lake.read_table(t)? {
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let frame = column::<Int32Array>(&b, t, "frame")?;
+        let pos = column::<ListArray>(&b, t, "local_positions")?;
+        let values = pos.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad(t, "local_positions are not float32"))?;
+        let offsets = pos.value_offsets();
+        for i in 0..b.num_rows() {
+            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
+            parts.entry(id.value(i).to_string()).or_default().push((frame.value(i), values.values()[s..e].to_vec()));
+        }
+    }
+    let mut out = HashMap::new();
+    for (id, mut frames) in parts {
+        let Some(&(leg_length, frame)) = info.get(&id) else {
+            return Err(bad(t, &format!("take {id} has images but no image_frame in sequences")));
+        };
+        frames.sort_by_key(|(f, _)| *f);
+        if frames.iter().enumerate().any(|(k, (f, v))| *f as usize != k || v.len() != crate::features::CANONICAL_COUNT * 3) {
+            return Err(bad(t, &format!("take {id}: frames are not 0..n of 57 values")));
+        }
+        let n = frames.len();
+        let xyz = frames.into_iter().flat_map(|(_, v)| v).collect();
+        out.insert(id, CanonicalPositions { frames: n, xyz, frame, leg_length });
+    }
+    Ok(out)
+}
