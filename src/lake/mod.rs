@@ -287,6 +287,9 @@ fn writer_properties(schema: &TableSchema) -> WriterProperties {
         let path = ColumnPath::from(column.name.as_str());
         if column.type_name == "utf8" {
             props = props.set_column_dictionary_enabled(path, true);
+        } else if column.type_name == "binary" {
+            // Nobody filters on an image column's min/max; comparing 672-byte values costs.
+            props = props.set_column_statistics_enabled(path, EnabledStatistics::None);
         } else if column.type_name.starts_with("list<") {
             // Min/max of a list of joint positions answers no query; skip the cost.
             props = props.set_column_statistics_enabled(
