@@ -29,8 +29,10 @@ build:
 
 run: setup build
 	$(BIN) index sample_data --lake $(LAKE)
+	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 -o out/16_27.png
 	@echo
-	@echo "The lake is in $(LAKE)/ (tables: sequences, skeletons, frames). Try:"
+	@echo "The lake is in $(LAKE)/ (tables: sequences, skeletons, frames, motion_images, joint_maps);"
+	@echo "out/16_27.png is the motion image of a CMU walk with a 90° turn. Try:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select format, count(*) takes, sum(frame_count) frames from '$(LAKE)/sequences/*.parquet' group by all\\\"))\""
 
 test: setup
