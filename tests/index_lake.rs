@@ -370,3 +370,29 @@ fn typed_readers_give_back_what_the_decoder_produced() {
     let got = motionlake::lake::read::positions(&lake, None).unwrap();
     assert_eq!(got[&seqs[0].sequence_id], want);
 }
+
+#[test]
+fn dataset_ranges_from_one_lake_scale_another() {
+    let tmp = tempfile::tempdir().unwrap();
+    let train = tmp.path().join("train");
+    index(&[common::sample_data().join("cmu")], &train, 2);
+    let ranges = tmp.path().join("ranges.json");
+    let out = bin().args(["ranges", "--lake"]).arg(&train).arg("-o").arg(&ranges).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_str(&fs::read_to_string(&ranges).unwrap()).unwrap();
+    assert_eq!(r["takes"], 6);
+    let lake = tmp.path().join("lake");
+    let out = bin().args(["index", "-q", "--scaling", "dataset", "--ranges"]).arg(&ranges).arg("--lake").arg(&lake).arg(common::sample_data().join("games105")).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let seqs = Lake::open(&lake).unwrap().read_table("sequences").unwrap();
+    assert!(strings(&seqs, "image_scaling").iter().all(|s| s.as_deref() == Some("dataset")));
+    let mins = seqs[0].column_by_name("image_min").unwrap().as_any().downcast_ref::<ListArray>().unwrap().value(0);
+    let mins = mins.as_any().downcast_ref::<arrow_array::Float64Array>().unwrap();
+    assert!((mins.value(0) - r["min"][0].as_f64().unwrap()).abs() < 1e-6);
+    // Dataset scaling without ranges, or ranges from another local frame, are usage errors.
+    let bad = bin().args(["index", "-q", "--scaling", "dataset", "--lake"]).arg(&lake).arg(common::sample_data().join("games105")).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    let bad = bin().args(["index", "-q", "--local-frame", "root", "--scaling", "dataset", "--ranges"]).arg(&ranges).arg("--lake").arg(&lake).arg(common::sample_data().join("games105")).output().unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("frame"));
+}

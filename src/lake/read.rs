@@ -126,16 +126,23 @@ pub fn skeletons(lake: &Lake) -> Result<HashMap<String, Skeleton>, LakeError> {
     Ok(out)
 }
 
-/// World positions per take from `frames`, for the takes in `wanted` (all when `None`).
-pub fn positions(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMap<String, WorldPositions>, LakeError> {
-    let t = "frames";
+
+/// The float lists of `column` in `table`, per take and sorted by frame, checked to be frames
+/// 0..n of `width` values each (`None`: every frame as long as the first).
+fn lists_per_take(
+    lake: &Lake,
+    table: &str,
+    column_name: &str,
+    width: Option<usize>,
+    wanted: Option<&HashSet<String>>,
+) -> Result<HashMap<String, (usize, Vec<f32>)>, LakeError> {
     let mut parts: HashMap<String, Vec<(i32, Vec<f32>)>> = HashMap::new();
-    for b in lake.read_table(t)? {
-        let id = column::<StringArray>(&b, t, "sequence_id")?;
-        let frame = column::<Int32Array>(&b, t, "frame")?;
-        let pos = column::<ListArray>(&b, t, "positions")?;
-        let values = pos.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad(t, "positions are not float32"))?;
-        let offsets = pos.value_offsets();
+    for b in lake.read_table(table)? {
+        let id = column::<StringArray>(&b, table, "sequence_id")?;
+        let frame = column::<Int32Array>(&b, table, "frame")?;
+        let list = column::<ListArray>(&b, table, column_name)?;
+        let values = list.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad(table, &format!("{column_name} is not float32")))?;
+        let offsets = list.value_offsets();
         for i in 0..b.num_rows() {
             let sid = id.value(i);
             if wanted.is_some_and(|w| !w.contains(sid)) {
@@ -148,14 +155,26 @@ pub fn positions(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMa
     let mut out = HashMap::new();
     for (id, mut frames) in parts {
         frames.sort_by_key(|(f, _)| *f);
-        let per_frame = frames.first().map_or(0, |(_, v)| v.len());
+        let per_frame = width.unwrap_or_else(|| frames.first().map_or(0, |(_, v)| v.len()));
         if frames.iter().enumerate().any(|(k, (f, v))| *f as usize != k || v.len() != per_frame) {
-            return Err(bad(t, &format!("take {id}: frames are not 0..n with equal joint counts")));
+            return Err(bad(table, &format!("take {id}: frames are not 0..n of {per_frame} values each")));
         }
-        let xyz: Vec<f32> = frames.into_iter().flat_map(|(_, v)| v).collect();
-        out.insert(id, WorldPositions { joint_count: per_frame / 3, xyz });
+        let n = frames.len();
+        out.insert(id, (n, frames.into_iter().flat_map(|(_, v)| v).collect()));
     }
     Ok(out)
+}
+
+/// World positions per take from `frames`, for the takes in `wanted` (all when `None`).
+pub fn positions(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMap<String, WorldPositions>, LakeError> {
+    let lists = lists_per_take(lake, "frames", "positions", None, wanted)?;
+    Ok(lists
+        .into_iter()
+        .map(|(id, (frames, xyz))| {
+            let joint_count = (xyz.len() / 3).checked_div(frames).unwrap_or(0);
+            (id, WorldPositions { joint_count, xyz })
+        })
+        .collect())
 }
 
 /// The motion image of one take from `motion_images`, or `None` when the take has none.
@@ -206,30 +225,13 @@ pub fn canonical_positions(lake: &Lake) -> Result<HashMap<String, crate::feature
         }
     }
     let t = "motion_images";
-    let mut parts: HashMap<String, Vec<(i32, Vec<f32>)>> = HashMap::new();
-    for b in lake.read_table(t)? {
-        let id = column::<StringArray>(&b, t, "sequence_id")?;
-        let frame = column::<Int32Array>(&b, t, "frame")?;
-        let pos = column::<ListArray>(&b, t, "local_positions")?;
-        let values = pos.values().as_any().downcast_ref::<Float32Array>().ok_or_else(|| bad(t, "local_positions are not float32"))?;
-        let offsets = pos.value_offsets();
-        for i in 0..b.num_rows() {
-            let (s, e) = (offsets[i] as usize, offsets[i + 1] as usize);
-            parts.entry(id.value(i).to_string()).or_default().push((frame.value(i), values.values()[s..e].to_vec()));
-        }
-    }
+    let lists = lists_per_take(lake, t, "local_positions", Some(crate::features::CANONICAL_COUNT * 3), None)?;
     let mut out = HashMap::new();
-    for (id, mut frames) in parts {
+    for (id, (frames, xyz)) in lists {
         let Some(&(leg_length, frame)) = info.get(&id) else {
             return Err(bad(t, &format!("take {id} has images but no image_frame in sequences")));
         };
-        frames.sort_by_key(|(f, _)| *f);
-        if frames.iter().enumerate().any(|(k, (f, v))| *f as usize != k || v.len() != crate::features::CANONICAL_COUNT * 3) {
-            return Err(bad(t, &format!("take {id}: frames are not 0..n of 57 values")));
-        }
-        let n = frames.len();
-        let xyz = frames.into_iter().flat_map(|(_, v)| v).collect();
-        out.insert(id, CanonicalPositions { frames: n, xyz, frame, leg_length });
+        out.insert(id, CanonicalPositions { frames, xyz, frame, leg_length });
     }
     Ok(out)
 }
