@@ -1,6 +1,8 @@
 //! Subcommands, one file each.
 
+mod eval;
 mod index;
+mod labels;
 mod ranges;
 mod render;
 
@@ -35,6 +37,12 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Compute dataset-level motion-image ranges over a lake (for --scaling dataset).
     Ranges(ranges::RangesArgs),
+    // Help for these two is their Args struct's doc comment (one line here, all of it for
+    // --help); a doc comment on the variant would replace the long text and its examples.
+    #[allow(missing_docs)]
+    Labels(labels::LabelsArgs),
+    #[allow(missing_docs)]
+    Eval(eval::EvalArgs),
 }
 
 /// Runs one parsed command line.
@@ -43,5 +51,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Index(args) => index::run(args),
         Command::Render(args) => render::run(args),
         Command::Ranges(args) => ranges::run(args),
+        Command::Labels(args) => labels::run(args),
+        Command::Eval(args) => eval::run(args),
     }
 }

@@ -1,7 +1,8 @@
 //! Kinematic auto-labels from foot contacts (`auto:contact-v1`), the baseline of thesis §2.2.2.
 //!
-//! Input: world joint positions of a take (the lake's `frames`), its skeleton mapped onto the
-//! canonical joints ([`crate::features::map_skeleton`]) and its fps. Output: locomotion
+//! Input: world joint positions of a take (the lake's `frames`), its skeleton's canonical joints
+//! (the lake's `joint_maps`, written by `index`; else [`crate::features::map_skeleton`]) and its
+//! fps. Output: locomotion
 //! segments (steps, begin/end steps, turns, standing) and the contact analysis behind them.
 //!
 //! # The definition (version `contact-v1`; later stages rely on it)
@@ -34,9 +35,14 @@
 //!    - At the take's ends: frames before the first landing belong to the step that lands there
 //!      (a plain step), and frames after the last landing to the step of a foot that lifts off
 //!      later (a plain step) or, if none does, stay unlabelled.
-//! 6. **Turns.** A step whose root heading (the ground-plane direction of left-thigh − right-thigh,
-//!    turned 90° about up) changes by at least `turn_min_deg` while the root travels less than
-//!    `turn_max_travel·L` is `turn`; adjacent turn steps form one `turn` segment.
+//! 6. **Turns.** The root heading is the ground-plane direction of (left − right thigh) +
+//!    (left − right shoulder), both unit length, turned 90° about up. Pelvis and thorax yaw to
+//!    and fro with every stride, which adds the same bias to every step of one foot; half the
+//!    difference of the two feet's median per-step heading changes is removed from each step
+//!    (measured on landing-to-landing steps, when both feet have at least three). A step whose
+//!    heading then changes by at least `turn_min_deg` while the root travels less than
+//!    `turn_max_travel·L` (start to end, in the ground plane) is `turn`, whatever its kind;
+//!    adjacent turn steps form one `turn` segment. Steps cut by the take's ends are never turns.
 //! 7. `reach` / `retrieve` are not auto-labelled.
 //!
 //! The numbers are [`ContactParams::default`]; changing them changes the labels, so a different
@@ -52,7 +58,7 @@ use serde::{Deserialize, Serialize};
 use super::table::{self, LabelRow};
 use super::vocab::{BEGIN_LEFT_STEP, BEGIN_RIGHT_STEP, END_LEFT_STEP, END_RIGHT_STEP, LEFT_STEP, NONE, RIGHT_STEP, TURN};
 use super::{LabelError, Segment};
-use crate::features::{map_skeleton, CanonicalJoint, CanonicalMapping, Source};
+use crate::features::{map_skeleton, CanonicalJoint, CanonicalMapping, CANONICAL_COUNT};
 use crate::kinematics::WorldPositions;
 use crate::lake::{read, Lake};
 use crate::motion::Skeleton;
@@ -147,18 +153,22 @@ impl Locomotion {
     /// Picks the trajectories out of world positions using a canonical mapping.
     ///
     /// Derived canonical points (End Sites, bone extensions) are not in the lake's positions;
-    /// the joint that carries them is used instead, and a toe that collapses onto the ankle is
-    /// dropped.
+    /// the joint that carries them is used instead (see [`Locomotion::from_joints`]).
     pub fn from_world(skeleton: &Skeleton, mapping: &CanonicalMapping, world: &WorldPositions, fps: f64) -> Result<Locomotion, String> {
+        let joints = CanonicalJoint::ALL.map(|c| mapping.source(c).joint());
+        Locomotion::from_joints(skeleton, &joints, world, fps)
+    }
+
+    /// Picks the trajectories out of world positions given, per canonical joint (in
+    /// [`CanonicalJoint::ALL`] order), the skeleton joint that carries it (`joint_maps.joint_index`).
+    /// A toe that is the ankle joint itself is not a second foot point.
+    pub fn from_joints(skeleton: &Skeleton, joints: &[usize; CANONICAL_COUNT], world: &WorldPositions, fps: f64) -> Result<Locomotion, String> {
         let n = world.joint_count;
         if n != skeleton.len() {
             return Err(format!("positions have {n} joints but the skeleton has {}", skeleton.len()));
         }
         let joint = |c: CanonicalJoint| -> Result<usize, String> {
-            let j = match mapping.source(c) {
-                Source::Joint(j) => j,
-                Source::Derived { from, .. } => from,
-            };
+            let j = joints[c.index()];
             if j < n {
                 Ok(j)
             } else {
@@ -193,6 +203,39 @@ impl Locomotion {
         let leg_length = if samples > 0 { (legs / samples as f64) as f32 } else { 0.0 };
         Ok(Locomotion { fps, root: track(hips), feet, thighs, shoulders, leg_length })
     }
+}
+
+/// `joint_maps` of a lake: per take, the skeleton joint carrying each canonical joint. Takes
+/// with an incomplete map are left out. Empty when the lake has no `joint_maps` table.
+pub fn joint_maps(lake: &Lake) -> Result<HashMap<String, [usize; CANONICAL_COUNT]>, LabelError> {
+    use arrow_array::{Array, Int32Array, StringArray};
+    let t = "joint_maps";
+    let mut partial: HashMap<String, [Option<usize>; CANONICAL_COUNT]> = HashMap::new();
+    for b in lake.read_table(t)? {
+        let col = |name: &str| b.column_by_name(name).ok_or_else(|| LabelError::Invalid(format!("table {t} has no column {name}")));
+        let ids = col("sequence_id")?.as_any().downcast_ref::<StringArray>().cloned();
+        let canon = col("canonical_index")?.as_any().downcast_ref::<Int32Array>().cloned();
+        let joint = col("joint_index")?.as_any().downcast_ref::<Int32Array>().cloned();
+        let (Some(ids), Some(canon), Some(joint)) = (ids, canon, joint) else {
+            return Err(LabelError::Invalid(format!("table {t}: sequence_id, canonical_index or joint_index has the wrong type")));
+        };
+        for i in 0..b.num_rows() {
+            let (c, j) = (canon.value(i), joint.value(i));
+            if ids.is_valid(i) && (0..CANONICAL_COUNT as i32).contains(&c) && j >= 0 {
+                partial.entry(ids.value(i).to_string()).or_insert([None; CANONICAL_COUNT])[c as usize] = Some(j as usize);
+            }
+        }
+    }
+    Ok(partial
+        .into_iter()
+        .filter_map(|(id, m)| {
+            let mut out = [0usize; CANONICAL_COUNT];
+            for (o, v) in out.iter_mut().zip(m) {
+                *o = v?;
+            }
+            Some((id, out))
+        })
+        .collect())
 }
 
 /// Contact detection of one take: the intermediate results, for tests, plots and reports.
@@ -287,7 +330,8 @@ pub struct Step {
     pub kind: StepKind,
     /// Whether it ends at a landing (false: cut by the take's end).
     pub landed: bool,
-    /// Root heading change over the step, degrees (signed: positive = counter-clockwise about up).
+    /// Root heading change over the step, degrees, with the gait's side-to-side swing removed
+    /// (see the module doc); signed, positive = counter-clockwise about up.
     pub heading_change_deg: f32,
     /// Root travel in the ground plane over the step, in leg lengths.
     pub travel: f32,
@@ -423,9 +467,9 @@ pub fn analyse(loco: &Locomotion, params: &ContactParams) -> Result<ContactAnaly
         foot_speed[s] = (0..n).map(|t| spd.iter().map(|v| v[t]).fold(f32::INFINITY, f32::min)).collect();
         let planted = |t: usize, h: f32, v: f32| (0..foot.len()).any(|p| rel[p][t] < h && spd[p][t] < v);
         let mut on = false;
-        for t in 0..n {
+        for (t, c) in contact[s].iter_mut().enumerate() {
             on = if on { planted(t, params.height_off, params.speed_off) } else { planted(t, params.height_on, params.speed_on) };
-            contact[s][t] = on;
+            *c = on;
         }
         drop_short(&mut contact[s], false, seconds_to_frames(params.min_swing_s, fps, 2));
         drop_short(&mut contact[s], true, seconds_to_frames(params.min_contact_s, fps, 2));
@@ -471,14 +515,28 @@ pub fn steps_and_segments(a: &ContactAnalysis, params: &ContactParams) -> (Vec<S
     let lifts: [Vec<usize>; 2] = [a.lift_offs(0), a.lift_offs(1)];
     let mut steps: Vec<Step> = Vec::new();
     // Frames labelled `none` besides standing: weight shifts before a begin step, settling after
-    // an end step, and moving intervals without any step.
+    // an end step, and stretches where both feet stay down without the root being still.
     let mut none = a.standing.clone();
+    let both_down = |from: usize, to: usize| (from..to).all(|t| a.contact[0][t] && a.contact[1][t]);
 
     for m in runs(&a.standing).into_iter().filter(|r| !r.on) {
         let (start, end) = (m.start, m.end);
         let after_standing = start > 0;
         let before_standing = end < n;
         let inside: Vec<(usize, usize)> = landings.iter().copied().filter(|&(f, _)| f > start && f <= end).collect();
+        if inside.is_empty() {
+            if both_down(start, end) {
+                none[start..end].iter_mut().for_each(|v| *v = true);
+            } else if after_standing {
+                // Lifted off from standing and the take ended before the foot landed.
+                if let Some((lift, side)) = (0..2).filter_map(|s| lifts[s].iter().copied().find(|&l| l >= start).map(|l| (l, s))).min() {
+                    none[start..lift].iter_mut().for_each(|v| *v = true);
+                    steps.push(make_step(a, side, lift, end, StepKind::Begin, false));
+                }
+            }
+            // Otherwise (feet moving, no landing, no standing before): nothing is known.
+            continue;
+        }
         let mut cursor = start;
         for (i, &(f, side)) in inside.iter().enumerate() {
             let mut s = cursor;
@@ -491,39 +549,28 @@ pub fn steps_and_segments(a: &ContactAnalysis, params: &ContactParams) -> (Vec<S
             } else if i + 1 == inside.len() && before_standing {
                 kind = StepKind::End;
             }
-            steps.push(make_step(a, side, s, f, kind, true, params));
+            // Both feet landing on one frame (a jump) leaves the second "step" empty: skip it.
+            if s < f {
+                steps.push(make_step(a, side, s, f, kind, true));
+            }
             cursor = f;
         }
         if before_standing {
             // Settling between the last landing and standing.
             none[cursor..end].iter_mut().for_each(|v| *v = true);
         } else {
-            // The take ends while moving: a foot that lifts off after the last landing (or swings
-            // from the start of a step-less interval) makes a cut step; otherwise unlabelled.
-            let swing = (0..2)
-                .filter_map(|s| {
-                    if !a.contact[s][n - 1] {
-                        let lift = lifts[s].iter().copied().filter(|&l| l >= cursor).min();
-                        Some((lift.unwrap_or(cursor), s))
-                    } else {
-                        None
-                    }
-                })
-                .min();
-            if let Some((lift, side)) = swing {
-                let s = if inside.is_empty() && after_standing { lift } else { cursor };
-                if inside.is_empty() && after_standing {
-                    none[start..s].iter_mut().for_each(|v| *v = true);
+            // The take ends mid-step: the step of a foot in the air at the end, preferring the
+            // foot that did not land last (in a run, both are in the air; the other lands next).
+            let last_foot = inside.last().map_or(0, |&(_, s)| s);
+            let airborne: Vec<usize> = (0..2).filter(|&s| !a.contact[s][n - 1]).collect();
+            if let Some(&side) = airborne.iter().find(|&&s| s != last_foot).or(airborne.first()) {
+                if cursor < n {
+                    steps.push(make_step(a, side, cursor, n, StepKind::Plain, false));
                 }
-                steps.push(make_step(a, side, s, n, StepKind::Plain, false, params));
-            } else if inside.is_empty() && after_standing {
-                none[start..end].iter_mut().for_each(|v| *v = true);
             }
         }
-        if inside.is_empty() && before_standing {
-            none[start..end].iter_mut().for_each(|v| *v = true);
-        }
     }
+    flag_turns(&mut steps, params);
 
     // Segments: steps (adjacent turns merged), then `none` runs in the frames no step covers.
     let mut covered = vec![false; n];
@@ -545,13 +592,46 @@ pub fn steps_and_segments(a: &ContactAnalysis, params: &ContactParams) -> (Vec<S
     (steps, segments)
 }
 
-fn make_step(a: &ContactAnalysis, side: usize, start: usize, end: usize, kind: StepKind, landed: bool, params: &ContactParams) -> Step {
+fn make_step(a: &ContactAnalysis, side: usize, start: usize, end: usize, kind: StepKind, landed: bool) -> Step {
     let last = end.saturating_sub(1).max(start);
     let change = (a.heading[last] - a.heading[start]).to_degrees();
     let (g0, g1) = (a.ground[start], a.ground[last]);
     let travel = ((g1[0] - g0[0]).powi(2) + (g1[1] - g0[1]).powi(2)).sqrt() / a.leg_length;
-    let turn = change.abs() >= params.turn_min_deg && travel < params.turn_max_travel;
-    Step { side, start, end, kind, landed, heading_change_deg: change, travel, turn }
+    Step { side, start, end, kind, landed, heading_change_deg: change, travel, turn: false }
+}
+
+/// Marks turns, after removing the gait's heading swing from each step's heading change.
+///
+/// The pelvis and thorax yaw to and fro with every stride, so from one landing to the next the
+/// measured heading swings by up to ±40° (Bandai "angry" backward walks) without any turn. The
+/// swing has the same sign for every step of one foot, so half the difference between the two
+/// feet's median heading changes is subtracted from left steps and added to right steps; the
+/// median keeps the few real turning steps of a take from biasing it. The swing is measured on,
+/// and removed from, landing-to-landing steps only, and only when each foot has at least three
+/// (begin steps start at a lift-off, another gait phase). Steps cut by the take's ends are never
+/// turns: their heading change covers only part of a step.
+fn flag_turns(steps: &mut [Step], params: &ContactParams) {
+    let complete = |s: &Step| s.landed && s.start > 0;
+    let landing_to_landing = |s: &Step| complete(s) && s.kind != StepKind::Begin;
+    let median = |side: usize| -> Option<f32> {
+        let mut v: Vec<f32> = steps.iter().filter(|s| s.side == side && landing_to_landing(s)).map(|s| s.heading_change_deg).collect();
+        if v.len() < 3 {
+            return None;
+        }
+        v.sort_by(|a, b| a.total_cmp(b));
+        let m = v.len() / 2;
+        Some(if v.len() % 2 == 0 { (v[m - 1] + v[m]) / 2.0 } else { v[m] })
+    };
+    let swing = match (median(0), median(1)) {
+        (Some(l), Some(r)) => (l - r) / 2.0,
+        _ => 0.0,
+    };
+    for s in steps.iter_mut() {
+        if landing_to_landing(s) {
+            s.heading_change_deg -= if s.side == 0 { swing } else { -swing };
+        }
+        s.turn = complete(s) && s.heading_change_deg.abs() >= params.turn_min_deg && s.travel < params.turn_max_travel;
+    }
 }
 
 /// Contact analysis, steps and segments of one take.
@@ -604,6 +684,9 @@ pub struct AutoSummary {
     pub written: Option<table::ReplaceSummary>,
 }
 
+/// Labelled takes with their `sequences` row, and the takes that could not be labelled.
+pub type LabelledTakes = (Vec<(read::SequenceInfo, AutoLabels)>, Vec<Skipped>);
+
 /// Auto-labels takes of a lake, in memory; `only` restricts to these sequence ids.
 ///
 /// Returns the labels per take (sorted by sequence id) and the takes that could not be labelled.
@@ -611,7 +694,7 @@ pub fn label_takes(
     lake: &Lake,
     params: &ContactParams,
     only: Option<&HashSet<String>>,
-) -> Result<(Vec<(read::SequenceInfo, AutoLabels)>, Vec<Skipped>), LabelError> {
+) -> Result<LabelledTakes, LabelError> {
     let sequences = read::sequences(lake)?;
     let skeletons = read::skeletons(lake)?;
     let wanted: HashSet<String> =
@@ -622,6 +705,7 @@ pub fn label_takes(
         }
     }
     let positions = read::positions(lake, Some(&wanted))?;
+    let stored = joint_maps(lake)?;
     let mut mappings: HashMap<String, Result<CanonicalMapping, String>> = HashMap::new();
     let mut out = Vec::new();
     let mut skipped = Vec::new();
@@ -635,21 +719,28 @@ pub fn label_takes(
             skipped.push(skip(format!("skeleton {} is missing from the skeletons table", info.skeleton_id)));
             continue;
         };
-        let mapping = mappings
-            .entry(info.skeleton_id.clone())
-            .or_insert_with(|| map_skeleton(skeleton, None).map_err(|e| format!("rig cannot be mapped to canonical joints: {e}")));
-        let mapping = match mapping {
-            Ok(m) => m,
-            Err(e) => {
-                skipped.push(skip(e.clone()));
-                continue;
+        // The mapping `index` stored (checked against the motion's poses) when there is one,
+        // else the rest-pose mapping of the skeleton.
+        let joints = match stored.get(&info.sequence_id) {
+            Some(j) => *j,
+            None => {
+                let mapping = mappings
+                    .entry(info.skeleton_id.clone())
+                    .or_insert_with(|| map_skeleton(skeleton, None).map_err(|e| format!("rig cannot be mapped to canonical joints: {e}")));
+                match mapping {
+                    Ok(m) => CanonicalJoint::ALL.map(|c| m.source(c).joint()),
+                    Err(e) => {
+                        skipped.push(skip(e.clone()));
+                        continue;
+                    }
+                }
             }
         };
         let Some(world) = positions.get(&info.sequence_id) else {
             skipped.push(skip("no rows in the frames table".into()));
             continue;
         };
-        let result = Locomotion::from_world(skeleton, mapping, world, info.fps).and_then(|loco| label(&loco, params));
+        let result = Locomotion::from_joints(skeleton, &joints, world, info.fps).and_then(|loco| label(&loco, params));
         match result {
             Ok(labels) => out.push((info, labels)),
             Err(e) => skipped.push(skip(e)),
@@ -668,7 +759,7 @@ pub fn label_lake(lake: &Lake, params: &ContactParams, only: Option<&HashSet<Str
 /// [`label_lake`], or with `dry_run` only the reports.
 pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>, dry_run: bool) -> Result<AutoSummary, LabelError> {
     let (labelled, skipped) = label_takes(lake, params, only)?;
-    let run_id = crate::index::new_run_id();
+    let run_id = table::new_run_id(lake);
     let mut rows = Vec::new();
     let mut takes = Vec::new();
     for (info, labels) in &labelled {
@@ -705,4 +796,132 @@ pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSe
         Some(table::replace_source(lake, SOURCE, rows, &run_id)?)
     };
     Ok(AutoSummary { source: SOURCE.to_string(), takes, skipped, written })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A synthetic take at 60 fps with leg length 1 (thigh at 1, knee at 0.5, ankle on the
+    /// floor). `swings`: (side, lift frame, land frame, forward distance, turn in degrees); the
+    /// root follows the mean of the feet and turns with the last swing's rotation.
+    fn synthetic(frames: usize, swings: &[(usize, usize, usize, f32, f32)]) -> Locomotion {
+        let fps = 60.0;
+        let mut feet_x = [vec![0f32; frames], vec![0f32; frames]];
+        let mut yaw = vec![0f32; frames];
+        let mut lift = [vec![0f32; frames], vec![0f32; frames]];
+        let (mut pos, mut angle) = ([0f32; 2], 0f32);
+        let mut events: Vec<_> = swings.to_vec();
+        events.sort_by_key(|e| e.1);
+        for t in 0..frames {
+            for &(side, a, b, dist, turn) in &events {
+                if t >= a && t < b {
+                    let u = (t - a) as f32 / (b - a) as f32;
+                    feet_x[side][t] = pos[side] + dist * u;
+                    lift[side][t] = 0.15 * (std::f32::consts::PI * u).sin();
+                    yaw[t] = angle + turn.to_radians() * u;
+                } else if t == b {
+                    pos[side] += dist;
+                    angle += turn.to_radians();
+                }
+            }
+            for s in 0..2 {
+                if !events.iter().any(|&(side, a, b, _, _)| side == s && t >= a && t < b) {
+                    feet_x[s][t] = pos[s];
+                }
+            }
+            if !events.iter().any(|&(_, a, b, _, _)| t >= a && t < b) {
+                yaw[t] = angle;
+            }
+        }
+        let rot = |y: f32, v: Vec3| glam::Quat::from_rotation_y(y) * v;
+        let mut loco = Locomotion { fps, leg_length: 1.0, ..Default::default() };
+        for t in 0..frames {
+            let cx = (feet_x[0][t] + feet_x[1][t]) / 2.0;
+            // Forward is +Z; the body's left is +X (left = up × forward).
+            let root = Vec3::new(0.0, 1.0, cx);
+            loco.root.push(root);
+            for s in 0..2 {
+                let lateral = if s == 0 { 0.1 } else { -0.1 };
+                if loco.feet[s].is_empty() {
+                    loco.feet[s] = vec![Vec::new(), Vec::new()];
+                }
+                let ankle = Vec3::new(lateral, lift[s][t], feet_x[s][t]);
+                loco.feet[s][0].push(ankle);
+                loco.feet[s][1].push(ankle + Vec3::new(0.0, 0.0, 0.12));
+                loco.thighs[s].push(root + rot(yaw[t], Vec3::new(lateral, 0.0, 0.0)));
+                loco.shoulders[s].push(root + rot(yaw[t], Vec3::new(2.0 * lateral, 0.5, 0.0)));
+            }
+        }
+        loco
+    }
+
+    fn labels(loco: &Locomotion) -> Vec<(String, usize, usize)> {
+        let l = label(loco, &ContactParams::default()).unwrap();
+        l.segments.iter().map(|s| (s.primitive.clone(), s.start, s.end)).collect()
+    }
+
+    fn near(a: usize, b: usize) -> bool {
+        a.abs_diff(b) <= 2
+    }
+
+    #[test]
+    fn start_walk_stop_has_begin_steps_end_and_none() {
+        // Stand 1 s; left, right, left, then a closing right step; stand 1.5 s.
+        let loco = synthetic(
+            300,
+            &[(0, 60, 90, 0.5, 0.0), (1, 95, 125, 1.0, 0.0), (0, 130, 160, 1.0, 0.0), (1, 165, 195, 0.5, 0.0)],
+        );
+        let segs = labels(&loco);
+        let names: Vec<&str> = segs.iter().map(|s| s.0.as_str()).collect();
+        assert_eq!(names, ["none", "begin_left_step", "right_step", "left_step", "end_right_step", "none"], "{segs:?}");
+        // The begin step starts at the lift-off, steps tile from landing to landing.
+        assert!(near(segs[1].1, 60) && near(segs[1].2, 90), "{segs:?}");
+        assert_eq!(segs[1].2, segs[2].1);
+        assert!(near(segs[2].2, 125) && near(segs[3].2, 160) && near(segs[4].2, 195), "{segs:?}");
+        assert_eq!(segs[0].2, segs[1].1, "none must run up to the lift-off");
+        assert_eq!(segs[4].2, segs[5].1, "none must start at the last landing");
+        assert_eq!(segs.last().unwrap().2, 300);
+    }
+
+    #[test]
+    fn a_lone_step_between_standing_is_a_begin_step() {
+        let segs = labels(&synthetic(200, &[(1, 60, 90, 0.4, 0.0)]));
+        let names: Vec<&str> = segs.iter().map(|s| s.0.as_str()).collect();
+        assert_eq!(names, ["none", "begin_right_step", "none"], "{segs:?}");
+    }
+
+    #[test]
+    fn turning_on_the_spot_is_turn_and_walking_straight_is_not() {
+        // From standing, two steps that rotate the body by 75° and 40° without travelling. (A foot
+        // lifted straight up leaves contact only above height_off, about 8 frames late here, so
+        // the begin step sees ~55° of the first 75°.)
+        let segs = labels(&synthetic(260, &[(0, 60, 95, 0.0, 75.0), (1, 100, 135, 0.0, 40.0)]));
+        let names: Vec<&str> = segs.iter().map(|s| s.0.as_str()).collect();
+        assert_eq!(names, ["none", "turn", "end_right_step", "none"], "{segs:?}");
+        // The same heading change while the root travels a leg length per step is walking.
+        let segs = labels(&synthetic(260, &[(0, 60, 95, 2.0, 75.0), (1, 100, 135, 2.0, 40.0)]));
+        assert!(segs.iter().all(|s| s.0 != TURN), "{segs:?}");
+    }
+
+    #[test]
+    fn one_frame_flicker_does_not_split_a_contact() {
+        let mut loco = synthetic(300, &[(0, 60, 90, 0.5, 0.0), (1, 95, 125, 0.5, 0.0)]);
+        // A one-frame jump of the planted right foot in the middle of its contact.
+        loco.feet[1][0][75].y += 0.3;
+        loco.feet[1][1][75].y += 0.3;
+        let a = analyse(&loco, &ContactParams::default()).unwrap();
+        assert_eq!(a.landings(1).len(), 1, "{:?}", runs(&a.contact[1]));
+    }
+
+    #[test]
+    fn bad_input_is_an_error_not_a_panic() {
+        let mut loco = synthetic(50, &[]);
+        loco.leg_length = 0.0;
+        assert!(analyse(&loco, &ContactParams::default()).is_err());
+        let mut loco = synthetic(50, &[]);
+        loco.feet[0][0].pop();
+        assert!(analyse(&loco, &ContactParams::default()).is_err());
+        assert!(analyse(&synthetic(1, &[]), &ContactParams::default()).is_err());
+    }
 }

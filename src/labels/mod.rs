@@ -122,6 +122,9 @@ pub enum LabelError {
         /// Arrow's message.
         message: String,
     },
+    /// Annotation files were rejected; the message lists every problem by file and row.
+    #[error("{0}")]
+    Rejected(String),
     /// A label source or take that was asked for does not exist, or arguments do not fit.
     #[error("{0}")]
     Invalid(String),
@@ -150,7 +153,7 @@ pub fn check_segments(segments: &[Segment], frame_count: usize) -> Result<(), (u
 }
 
 /// Per-frame primitive of a take (`None` = unlabelled), from non-overlapping segments.
-pub fn primitive_per_frame<'a>(segments: &'a [Segment], frame_count: usize) -> Vec<Option<&'a str>> {
+pub fn primitive_per_frame(segments: &[Segment], frame_count: usize) -> Vec<Option<&str>> {
     let mut out = vec![None; frame_count];
     for s in segments {
         for slot in out.iter_mut().take(s.end.min(frame_count)).skip(s.start) {

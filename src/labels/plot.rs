@@ -7,9 +7,9 @@
 
 use std::path::Path;
 
-use crate::decode::{self, DecodeOptions, Format};
-use crate::features::{self, render_rgb, FeatureOptions, LabelStrip, MotionImage, RenderOptions, Resampler, RgbCanvas, Scaling};
-use crate::lake::read::SequenceInfo;
+use crate::features::{render_rgb, LabelStrip, MotionImage, RenderOptions, RgbCanvas};
+use crate::lake::read::{self, SequenceInfo};
+use crate::lake::Lake;
 
 use super::contact::{ContactAnalysis, ContactParams};
 use super::vocab::{LabelMap, Target};
@@ -165,6 +165,8 @@ pub struct Panel {
 }
 
 const PANEL_H: usize = 56;
+/// Height of a label strip in take pictures.
+const STRIP_H: usize = 14;
 const PANEL_GAP: usize = 14;
 
 /// Draws a motion image with label strips and legend ([`render_rgb`]), then curve panels below.
@@ -175,9 +177,16 @@ pub fn take_canvas(
     panels: &[Panel],
     px_per_frame: usize,
 ) -> Result<Canvas, LabelError> {
-    let options = RenderOptions { px_per_frame: px_per_frame.max(1), strip_height: 14 };
-    let rgb = render_rgb(image, strips, legend, &options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))?;
+    let options = RenderOptions { px_per_frame: px_per_frame.max(1), strip_height: STRIP_H };
+    // Strip names are drawn here, in this module's font, which has the ':' of source names.
+    let unnamed: Vec<LabelStrip> = strips.iter().map(|s| LabelStrip { name: String::new(), per_frame: s.per_frame.clone() }).collect();
+    let rgb = render_rgb(image, &unnamed, legend, &options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))?;
     let mut canvas = Canvas::from_rgb(rgb);
+    for (i, strip) in strips.iter().enumerate() {
+        let y = image.height + 2 + i * (STRIP_H + 2) + (STRIP_H - CHAR_H) / 2;
+        canvas.fill(0, y - 1, text_width(&strip.name) + 3, CHAR_H + 2, [255, 255, 255]);
+        canvas.text(2, y, &strip.name, [0, 0, 0]);
+    }
     let px = options.px_per_frame;
     let plot_w = image.frames * px;
     for panel in panels {
@@ -242,7 +251,8 @@ pub fn confusion_canvas(counts: &[Vec<u64>], classes: &[String], title: &str) ->
     let cols = n + extra as usize;
     let row_names: Vec<String> = classes.iter().enumerate().map(|(i, c)| format!("{i} {c}")).collect();
     let (left, top) = confusion_origin(&row_names);
-    let width = (left + cols * CELL + 20).max(text_width(title) + 20);
+    const FOOTNOTE: &str = "cells: % of the reference row, frames";
+    let width = (left + cols * CELL + 20).max(text_width(title) + 20).max(left + text_width(FOOTNOTE) + 10);
     let height = top + n * CELL + 40;
     let mut c = Canvas::new(width, height);
     c.text(10, 8, title, [0, 0, 0]);
@@ -251,11 +261,11 @@ pub fn confusion_canvas(counts: &[Vec<u64>], classes: &[String], title: &str) ->
     for (k, ch) in "reference".chars().enumerate() {
         c.text(2, top + 4 + k * (CHAR_H + 2), &ch.to_string(), [60, 60, 60]);
     }
-    for r in 0..n {
+    for (r, name) in row_names.iter().enumerate() {
         let row = counts.get(r).cloned().unwrap_or_default();
         let total: u64 = row.iter().sum();
         let y = top + r * CELL;
-        c.text(left - 6 - text_width(&row_names[r]), y + CELL / 2 - 3, &row_names[r], [0, 0, 0]);
+        c.text(left - 6 - text_width(name), y + CELL / 2 - 3, name, [0, 0, 0]);
         for col in 0..cols {
             let v = row.get(col).copied().unwrap_or(0);
             let share = if total > 0 { v as f64 / total as f64 } else { 0.0 };
@@ -275,7 +285,7 @@ pub fn confusion_canvas(counts: &[Vec<u64>], classes: &[String], title: &str) ->
         let label = if col < n { col.to_string() } else { "unl".to_string() };
         c.text(left + col * CELL + (CELL - text_width(&label)) / 2, top + n * CELL + 6, &label, [0, 0, 0]);
     }
-    c.text(left, top + n * CELL + 22, "cells: % of the reference row, frames", [90, 90, 90]);
+    c.text(left, top + n * CELL + 22, FOOTNOTE, [90, 90, 90]);
     c
 }
 
@@ -284,22 +294,24 @@ const CELL: usize = 46;
 /// Rows of the motion image in take pictures (the model's 224 would dwarf the strips).
 pub const PICTURE_IMAGE_HEIGHT: usize = 76;
 
-/// Decodes a take's source file again and makes its motion image (canonical joints, body frame,
-/// per-take scaling) at `height` rows.
-pub fn take_motion_image(info: &SequenceInfo, height: usize) -> Result<MotionImage, LabelError> {
-    let path = Path::new(&info.source_path);
-    let fail = |m: String| LabelError::Invalid(format!("{}: {m}", info.source_path));
-    let format = Format::from_path(path).ok_or_else(|| fail("not a .bvh, .gltf or .glb file".into()))?;
-    let bytes = std::fs::read(path).map_err(|e| LabelError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-    let options = DecodeOptions { gltf_fps: if info.fps > 0.0 { info.fps } else { 30.0 }, ..DecodeOptions::default() };
-    let takes = decode::decode(format, &bytes, path, &options).map_err(|e| fail(e.to_string()))?;
-    let take = takes.into_iter().find(|t| t.clip == info.clip).ok_or_else(|| fail(format!("no clip '{}' in the file any more", info.clip)))?;
-    let mapping = features::map_take(&take.skeleton, &take.motion, None).map_err(|e| fail(e.to_string()))?;
-    let positions = features::canonical_positions(&take.skeleton, &take.motion, &mapping, &FeatureOptions::default())
-        .map_err(|e| fail(e.to_string()))?;
-    let resampler = Resampler::new(height).ok_or_else(|| fail(format!("bad image height {height}")))?;
-    let (image, _) = features::motion_image(&positions, &Scaling::PerTake, &resampler).map_err(|e| fail(e.to_string()))?;
-    Ok(image)
+/// A take's motion image from the lake's `motion_images`, with its rows thinned to at most
+/// `height` (nearest row); an empty image of the take's length when the lake has none.
+pub fn lake_motion_image(lake: &Lake, info: &SequenceInfo, height: usize) -> Result<MotionImage, LabelError> {
+    let Some(image) = read::motion_image(lake, &info.sequence_id)? else {
+        return Ok(MotionImage { height: 0, frames: info.frame_count, pixels: Vec::new() });
+    };
+    if image.height <= height || height == 0 {
+        return Ok(image);
+    }
+    let mut pixels = Vec::with_capacity(image.frames * height * 3);
+    for f in 0..image.frames {
+        let col = image.column(f);
+        for r in 0..height {
+            let src = (r * image.height + image.height / 2) / height;
+            pixels.extend_from_slice(&col[src * 3..src * 3 + 3]);
+        }
+    }
+    Ok(MotionImage { height, frames: image.frames, pixels })
 }
 
 /// Colours of the contact strips: foot down, foot up.
@@ -358,7 +370,7 @@ pub fn take_picture(
         panels.push(Panel {
             title: "root speed (l/s)".into(),
             curves: vec![Curve { name: "root".into(), values: a.root_speed.clone(), colour: [0, 0, 0] }],
-            range: (0.0, 2.0),
+            range: (0.0, 3.0),
             guides: vec![p.stand_root_speed],
         });
         let deg: Vec<f32> = a.heading.iter().map(|h| h.to_degrees()).collect();

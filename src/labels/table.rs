@@ -254,26 +254,69 @@ pub struct ReplaceSummary {
     pub run_id: String,
 }
 
+/// A run id ([`crate::index::new_run_id`]) whose snapshot directory does not exist yet: two
+/// label commands in one millisecond of one process would otherwise share a snapshot.
+pub fn new_run_id(lake: &Lake) -> String {
+    let base = crate::index::new_run_id();
+    let snapshots = lake.root().join(crate::lake::META_DIR).join("snapshots");
+    (0..)
+        .map(|k| if k == 0 { base.clone() } else { format!("{base}.{k}") })
+        .find(|id| !snapshots.join(id).exists())
+        .unwrap_or(base)
+}
+
 /// Replaces every row of `source` in `labels` by `rows` (all of which must carry that source),
 /// keeping the other sources, and publishes the table atomically.
-pub fn replace_source(lake: &Lake, source: &str, mut rows: Vec<LabelRow>, run_id: &str) -> Result<ReplaceSummary, LabelError> {
-    if let Some(r) = rows.iter().find(|r| r.source != source) {
-        return Err(LabelError::Invalid(format!("row of source '{}' given while replacing '{source}'", r.source)));
+pub fn replace_source(lake: &Lake, source: &str, rows: Vec<LabelRow>, run_id: &str) -> Result<ReplaceSummary, LabelError> {
+    let mut out = replace_sources(lake, vec![(source.to_string(), rows)], run_id)?;
+    out.pop().ok_or_else(|| LabelError::Invalid("nothing was replaced".into()))
+}
+
+/// [`replace_source`] for several sources in one publication (one snapshot per run id: a run
+/// must never write into a snapshot it already published).
+pub fn replace_sources(lake: &Lake, sources: Vec<(String, Vec<LabelRow>)>, run_id: &str) -> Result<Vec<ReplaceSummary>, LabelError> {
+    for (source, rows) in &sources {
+        if source.is_empty() {
+            return Err(LabelError::Invalid("a label source name must not be empty".into()));
+        }
+        if let Some(r) = rows.iter().find(|r| &r.source != source) {
+            return Err(LabelError::Invalid(format!("row of source '{}' given while replacing '{source}'", r.source)));
+        }
     }
     let existing = read_rows(lake, LABELS_TABLE)?;
-    let before = existing.len();
-    let mut kept: Vec<LabelRow> = existing.into_iter().filter(|r| r.source != source).collect();
-    let removed = before - kept.len();
-    let (kept_n, written) = (kept.len(), rows.len());
-    kept.append(&mut rows);
-    kept.sort_by(|a, b| (&a.source, &a.sequence_id, a.start_frame).cmp(&(&b.source, &b.sequence_id, b.start_frame)));
+    let replaced: std::collections::HashSet<&str> = sources.iter().map(|(s, _)| s.as_str()).collect();
+    let mut removed: BTreeMap<&str, usize> = BTreeMap::new();
+    let mut all: Vec<LabelRow> = Vec::with_capacity(existing.len());
+    for r in &existing {
+        if let Some(s) = replaced.get(r.source.as_str()) {
+            *removed.entry(s).or_default() += 1;
+        } else {
+            all.push(r.clone());
+        }
+    }
+    let kept = all.len();
+    let mut summaries = Vec::new();
+    for (source, rows) in &sources {
+        summaries.push(ReplaceSummary {
+            source: source.clone(),
+            removed: removed.get(source.as_str()).copied().unwrap_or(0),
+            written: rows.len(),
+            kept,
+            run_id: run_id.to_string(),
+        });
+    }
+    all.extend(sources.into_iter().flat_map(|(_, rows)| rows));
+    all.sort_by(|a, b| (&a.source, &a.sequence_id, a.start_frame).cmp(&(&b.source, &b.sequence_id, b.start_frame)));
     let schema = TableSchema::load(LABELS_TABLE)?;
+    if lake.root().join(crate::lake::META_DIR).join("snapshots").join(run_id).exists() {
+        return Err(LabelError::Invalid(format!("run id '{run_id}' was already used in this lake; take one from table::new_run_id")));
+    }
     let snapshot = lake.begin_snapshot(run_id, &[LABELS_TABLE])?;
     let mut writer = snapshot.writer(&schema, "labels");
-    for chunk in kept.chunks(64 << 10) {
+    for chunk in all.chunks(64 << 10) {
         writer.write(&labels_batch(writer.schema(), chunk)?)?;
     }
     writer.finish()?;
     snapshot.publish()?;
-    Ok(ReplaceSummary { source: source.to_string(), removed, written, kept: kept_n, run_id: run_id.to_string() })
+    Ok(summaries)
 }

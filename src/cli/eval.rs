@@ -1,0 +1,118 @@
+//! `motionlake eval --lake DIR --reference SOURCE --candidate SOURCE`
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Args;
+use motionlake::labels::eval;
+use motionlake::labels::plot;
+use motionlake::labels::table::{SourceRef, LABELS_TABLE};
+use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
+use motionlake::lake::{read, Lake};
+
+/// Compare two label sources: frame accuracy, edit score, F1@{10,25,50}, confusion matrix
+///
+/// The candidate (a prediction, the auto-labels, a second annotator) is scored against the
+/// reference, after mapping both to the classes of --label-map. Reference frames that are
+/// unlabelled or 'ignore' are not scored; candidate frames left unlabelled count as wrong.
+///
+/// Metrics, as in MS-TCN's evaluation:
+///
+///   frame accuracy   correct frames / scored frames, over all takes
+///   edit             segmental edit score: 100 x (1 - Levenshtein distance between the segment
+///                    class sequences / the longer one's length), averaged over takes
+///   F1@10/25/50      a candidate segment is a hit when its IoU with an unmatched reference
+///                    segment of the same class is at least 0.10/0.25/0.50; hits, misses and
+///                    false alarms are summed over all takes before F1 = 2PR / (P + R)
+///   per class        frame precision and recall
+///   confusion        frames per (reference class, candidate class)
+///
+/// Each is given for all classes and without 'none' (standing as background, not a segment).
+///
+/// The markdown report goes to stdout; --json prints the same numbers as JSON instead.
+///
+/// Examples:
+///
+///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v1 \
+///       --label-map walk-3
+///
+///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v1 \
+///       --label-map walk-7 --confusion walk7.png --json
+///
+///   motionlake eval --lake lake --reference import:gt.csv --candidate-table segments \
+///       --candidate model-2024-06
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct EvalArgs {
+    /// The lake to read.
+    #[arg(long, value_name = "DIR")]
+    pub lake: PathBuf,
+
+    /// The source taken as truth (e.g. import:walks.csv).
+    #[arg(long, value_name = "SOURCE")]
+    pub reference: String,
+
+    /// The source being scored (e.g. auto:contact-v1).
+    #[arg(long, value_name = "SOURCE")]
+    pub candidate: String,
+
+    /// Table holding the reference source.
+    #[arg(long, value_name = "TABLE", default_value = LABELS_TABLE)]
+    pub reference_table: String,
+
+    /// Table holding the candidate source (a model's segments table has the labels columns).
+    #[arg(long, value_name = "TABLE", default_value = LABELS_TABLE)]
+    pub candidate_table: String,
+
+    /// Classes to compare in: a built-in map (walk-3, walk-7, mixed-3, mixed-5, mixed-6,
+    /// mixed-10) or a TOML file.
+    #[arg(long, value_name = "MAP", default_value = DEFAULT_MAP)]
+    pub label_map: String,
+
+    /// Only these takes (sequence_id or a unique part of "source_path clip"); repeatable.
+    #[arg(long, value_name = "ID")]
+    pub sequence: Vec<String>,
+
+    /// Print the report as JSON instead of markdown.
+    #[arg(long)]
+    pub json: bool,
+
+    /// Also draw the confusion matrix as a PNG here (rows = reference, as thesis Fig. 5.2).
+    #[arg(long, value_name = "FILE")]
+    pub confusion: Option<PathBuf>,
+}
+
+/// Runs `eval`.
+pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    let lake = Lake::open(&args.lake)?;
+    let map = LabelMap::load(&args.label_map)?;
+    let only = if args.sequence.is_empty() {
+        None
+    } else {
+        let sequences = read::sequences(&lake)?;
+        let mut ids = std::collections::HashSet::new();
+        for p in &args.sequence {
+            ids.insert(super::labels::find_take(&sequences, p)?.sequence_id.clone());
+        }
+        Some(ids)
+    };
+    let reference = SourceRef::in_table(args.reference_table.clone(), args.reference.clone());
+    let candidate = SourceRef::in_table(args.candidate_table.clone(), args.candidate.clone());
+    let report = eval::evaluate_sources(&lake, &reference, &candidate, &map, only.as_ref()).context("evaluating")?;
+    if let Some(path) = &args.confusion {
+        let title = format!("{} vs {} ({})", report.candidate, report.reference, report.label_map);
+        plot::confusion_canvas(&report.metrics.confusion, &report.metrics.classes, &title)
+            .write_png(path)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", report.markdown());
+        if let Some(path) = &args.confusion {
+            println!("\nconfusion matrix: {}", path.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
