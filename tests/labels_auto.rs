@@ -1,9 +1,10 @@
 //! Contact-based auto-labels (`auto:contact-v1`) on the shared corpus: step counts, alternation,
 //! begin/end placement, turns and standing, checked against what the takes show.
 //!
-//! The expected numbers come from inspecting the contact runs (`motionlake labels explain`) and
-//! the pictures in docs/img/ (see docs/labels.md); the ranges are tight enough that a change in
-//! contact detection, step tiling or turn detection fails them.
+//! The expected numbers come from inspecting the contact runs and pictures of
+//! `motionlake labels explain` (docs/img/labels-*.png, described in docs/labels.md); the ranges
+//! are tight enough that a change in contact detection, step tiling or turn detection fails them
+//! (checked by perturbing the thresholds).
 
 mod common;
 
@@ -284,10 +285,6 @@ fn pictures_draw_auto_label_strips_in_the_primitive_colours() {
     assert_eq!(colour(200), palette["end_right_step"]);
     assert_eq!(colour(100), palette["right_step"]);
     assert_eq!(colour(330), palette["none"]);
-    if std::env::var_os("MOTIONLAKE_WRITE_DOCS").is_some() {
-        let out = Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/img/labels-16_34.png");
-        canvas.write_png(&out).unwrap();
-    }
     // Steps of the end-step kind only ever close a walk.
     assert!(l.steps.iter().filter(|s| s.kind == StepKind::End).all(|s| s.landed));
 }

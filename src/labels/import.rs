@@ -408,7 +408,8 @@ pub fn check_records(
                     message: format!("range [{}, {}) is outside take '{name}', which has {frames} frames (0..{frames})", s.start, s.end),
                 });
             }
-            if let Some(prev) = i.checked_sub(1).map(|k| &parsed[k]) {
+            // An empty range is reported once, not again as an overlap.
+            if let Some(prev) = i.checked_sub(1).map(|k| &parsed[k]).filter(|_| s.end > s.start) {
                 if s.start < prev.segment.end {
                     problems.push(Problem {
                         row: Some(p.row),
