@@ -13,10 +13,19 @@ TARGET_DIR := $(or $(CARGO_TARGET_DIR),$(CURDIR)/target)
 BIN := $(TARGET_DIR)/release/motionlake
 LAKE ?= out/lake
 PY_PACKAGES := pyarrow==26.0.1 duckdb==2.0.1
+# ONNX Runtime for inference (its wheel ships the shared library that `ort` loads at run time) and
+# onnx for the exporter's checker test. ort 2.0.0-rc.15 with api-31 needs ONNX Runtime >= 1.31.
+ORT_VERSION := 1.31.1
+ONNX_PACKAGES := onnxruntime==$(ORT_VERSION) onnx==1.23.2
+ORT_STAMP := $(VENV)/.onnxruntime-$(ORT_VERSION)
+# Found by the shell when a recipe line runs, i.e. after setup installed the wheel (make's own
+# wildcard would be expanded before that). A caller's ORT_DYLIB_PATH wins.
+ORT_LIB = $$(ls $(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) 2>/dev/null | head -n 1)
+ORT_ENV = ORT_DYLIB_PATH="$${ORT_DYLIB_PATH:-$(ORT_LIB)}"
 
 .PHONY: run test setup build bench clean-lake
 
-setup: $(VENV)/.ready
+setup: $(VENV)/.ready $(ORT_STAMP)
 
 $(VENV)/.ready:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (https://rustup.rs) first" >&2; exit 2; }
@@ -24,22 +33,35 @@ $(VENV)/.ready:
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(PY_PACKAGES)
 	touch $@
 
+# A separate stamp so that an existing venv gains ONNX Runtime without being rebuilt.
+$(ORT_STAMP): $(VENV)/.ready
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(ONNX_PACKAGES)
+	@test -n "$(ORT_LIB)" || { echo "onnxruntime $(ORT_VERSION) installed but libonnxruntime.so.$(ORT_VERSION) is not in $(VENV)" >&2; exit 2; }
+	touch $@
+
 build:
 	$(CARGO) build --release --locked
 
+SAMPLE_MODEL := sample_data/models/dtfcn-sample.onnx
+
 run: setup build
-	$(BIN) index sample_data --lake $(LAKE)
-	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 -o out/16_27.png
+	$(ORT_ENV) $(BIN) index sample_data --lake $(LAKE) --model $(SAMPLE_MODEL)
+	$(BIN) labels auto --lake $(LAKE)
+	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 --labels auto:contact-v1 --labels 'segments:*' -o out/16_27.png
+	$(BIN) eval --lake $(LAKE) --reference auto:contact-v1 --candidate-table segments --candidate '*' --confusion out/confusion.png | head -n 8
 	@echo
-	@echo "The lake is in $(LAKE)/ (tables: sequences, skeletons, frames, motion_images, joint_maps);"
-	@echo "out/16_27.png is the motion image of a CMU walk with a 90° turn. Try:"
-	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select format, count(*) takes, sum(frame_count) frames from '$(LAKE)/sequences/*.parquet' group by all\\\"))\""
+	@echo "The lake is in $(LAKE)/: sequences, skeletons, frames, motion_images, joint_maps, labels,"
+	@echo "segments and frame_predictions (the sample DT-FCN's output, $(SAMPLE_MODEL))."
+	@echo "out/16_27.png: a CMU walk with a 90° turn, its auto-labels and the model's segments under it;"
+	@echo "out/confusion.png: the model against the auto-labels. Try:"
+	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
 test: setup
-	MOTIONLAKE_PYTHON=$(VENV)/bin/python $(CARGO) test --release --locked
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 $(ORT_ENV) $(CARGO) test --release --locked
 
-bench: build
+bench: setup build
 	$(CARGO) bench --locked --bench ingest
+	$(ORT_ENV) $(CARGO) bench --locked --bench model
 
 clean-lake:
 	rm -rf out

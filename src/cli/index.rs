@@ -13,7 +13,7 @@ use motionlake::limits::Limits;
 
 use super::EXIT_BAD_INPUT;
 
-/// Crawl ROOTs and write (or refresh) the lake.
+/// Crawl ROOTs and write (or refresh) the lake
 ///
 /// Every `.bvh`, `.gltf` and `.glb` file under the ROOTs is decoded on a thread pool, its joints'
 /// world positions are computed for every frame, its skeleton is mapped onto the 19 canonical
@@ -108,6 +108,14 @@ pub struct IndexArgs {
     /// structural heuristic get wrong, e.g. `[joints]` then `left_wrist = "L_Hand"`.
     #[arg(long, value_name = "FILE", help_heading = "Motion images")]
     pub joint_map: Option<PathBuf>,
+
+    /// After indexing, segment every new take with this DT-FCN model (as `motionlake segment`).
+    #[arg(long, value_name = "FILE", help_heading = "Segmentation")]
+    pub model: Option<PathBuf>,
+
+    /// The ONNX Runtime library, for --model.
+    #[arg(long, value_name = "PATH", help_heading = "Segmentation")]
+    pub ort_lib: Option<PathBuf>,
 }
 
 /// `--local-frame` values.
@@ -185,11 +193,29 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         );
         bar
     };
+    if let Some(model) = &args.model {
+        // Fail before the crawl, not after it, when the model or ONNX Runtime is unusable.
+        motionlake::model::runtime::SegmentModel::load(model, args.ort_lib.as_deref(), 1).with_context(|| format!("loading {}", model.display()))?;
+    }
     let summary = index::run(&args.roots, &args.lake, &options, &progress).with_context(|| format!("indexing into {}", args.lake.display()))?;
+    let segmented = match &args.model {
+        Some(model) => {
+            let lake = motionlake::lake::Lake::open(&args.lake)?;
+            let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: args.jobs.unwrap_or(0), ort_threads: 1 };
+            Some(super::segment::segment(&lake, model, &runtime, &Default::default(), args.quiet || args.json)?)
+        }
+        None => None,
+    };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&summary)?);
+        match &segmented {
+            Some(seg) => println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "index": summary, "segment": seg }))?),
+            None => println!("{}", serde_json::to_string_pretty(&summary)?),
+        }
     } else {
         print_summary(&summary);
+        if let Some(seg) = &segmented {
+            super::segment::print_summary(seg);
+        }
     }
     Ok(if args.strict && summary.files_failed > 0 { ExitCode::from(EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
 }

@@ -1,10 +1,13 @@
 //! Subcommands, one file each.
 
 mod eval;
+mod experiment;
 mod index;
 mod labels;
 mod ranges;
 mod render;
+mod segment;
+mod train;
 
 use std::process::ExitCode;
 
@@ -31,18 +34,24 @@ pub struct Cli {
 /// The subcommands.
 #[derive(Debug, Subcommand)]
 pub enum Command {
-    /// Crawl ROOTs and write (or refresh) the lake: takes, skeletons, frames, motion images.
+    // Help for each is its Args struct's doc comment (first line for the command list, all of
+    // it for --help); a doc comment on the variant would replace the long text and its examples.
+    #[allow(missing_docs)]
     Index(index::IndexArgs),
-    /// Draw a take's motion image as a PNG, with label strips under it.
+    #[allow(missing_docs)]
     Render(render::RenderArgs),
-    /// Compute dataset-level motion-image ranges over a lake (for --scaling dataset).
+    #[allow(missing_docs)]
     Ranges(ranges::RangesArgs),
-    // Help for these two is their Args struct's doc comment (one line here, all of it for
-    // --help); a doc comment on the variant would replace the long text and its examples.
     #[allow(missing_docs)]
     Labels(labels::LabelsArgs),
     #[allow(missing_docs)]
     Eval(eval::EvalArgs),
+    #[allow(missing_docs)]
+    Train(train::TrainArgs),
+    #[allow(missing_docs)]
+    Segment(segment::SegmentArgs),
+    #[allow(missing_docs)]
+    Experiment(experiment::ExperimentArgs),
 }
 
 /// Runs one parsed command line.
@@ -53,5 +62,8 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Ranges(args) => ranges::run(args),
         Command::Labels(args) => labels::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Segment(args) => segment::run(args),
+        Command::Experiment(args) => experiment::run(args),
     }
 }

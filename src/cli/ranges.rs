@@ -8,7 +8,7 @@ use clap::Args;
 use motionlake::features::DatasetRanges;
 use motionlake::lake::{read, Lake};
 
-/// Compute dataset-level motion-image ranges over a lake, for `index --scaling dataset`.
+/// Compute dataset-level motion-image ranges over a lake, for `index --scaling dataset`
 ///
 /// Per-take scaling (the thesis) stretches each take's own x/y/z range over 0..255, so the same
 /// motion gets different colours in different takes (thesis Fig. 7.27). Dataset scaling fixes one

@@ -3,13 +3,13 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use clap::Args;
 use motionlake::features::{self, LabelStrip, RenderOptions, PRIMITIVE_COLOURS};
 use motionlake::labels::table::{read_source, SourceRef};
 use motionlake::lake::{read, Lake};
 
-/// Draw a take's motion image as a PNG, with one coloured strip per label source under it.
+/// Draw a take's motion image as a PNG, with one coloured strip per label source under it
 ///
 /// Frames run left to right, the H image rows top to bottom (hips first, feet last), red/green/blue
 /// = x/y/z of each canonical joint. Under the image, each --labels source becomes a strip coloured
@@ -23,6 +23,9 @@ use motionlake::lake::{read, Lake};
 ///   motionlake render --lake out/lake --sequence 16_27 -o walk.png
 ///
 ///   motionlake render --lake out/lake --sequence 'RobotExpressive.glb Walking' --labels auto:contact-v1 -o robot.png
+///
+///   motionlake render --lake out/lake --sequence 16_27 --labels auto:contact-v1 \
+///       --labels segments:3c3b23a72a76925c -o predicted.png
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct RenderArgs {
@@ -38,7 +41,8 @@ pub struct RenderArgs {
     #[arg(short, long, value_name = "FILE")]
     pub output: PathBuf,
 
-    /// Label sources to draw as strips, in order (e.g. auto:contact-v1, import:gt.csv).
+    /// Label sources to draw as strips, in order (e.g. auto:contact-v1, import:gt.csv, or a
+    /// model's predictions as segments:<model id>); repeatable.
     #[arg(long, value_name = "SOURCE")]
     pub labels: Vec<String>,
 
@@ -50,23 +54,17 @@ pub struct RenderArgs {
 pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
     let sequences = read::sequences(&lake)?;
-    let matches: Vec<_> = sequences
-        .iter()
-        .filter(|s| s.sequence_id == args.sequence || format!("{} {}", s.source_path, s.clip).contains(&args.sequence))
-        .collect();
-    let take = match matches.as_slice() {
-        [one] => *one,
-        [] => bail!("no take matches '{}' in {}", args.sequence, args.lake.display()),
-        many => {
-            let names: Vec<String> = many.iter().take(8).map(|s| format!("  {} {} {}", s.sequence_id, s.source_path, s.clip)).collect();
-            bail!("'{}' matches {} takes; be more specific:\n{}", args.sequence, many.len(), names.join("\n"))
-        }
-    };
+    let take = super::labels::find_take(&sequences, &args.sequence)?;
     let image = read::motion_image(&lake, &take.sequence_id)?
         .with_context(|| format!("{} {} has no motion image (see sequences.mapping_notes)", take.source_path, take.clip))?;
     let mut strips = Vec::new();
     for source in &args.labels {
-        let segments = read_source(&lake, &SourceRef::labels(source.clone()))?;
+        // `segments:<model id>` (or any `table:source`) reads another table with label columns.
+        let source_ref = match source.split_once(':') {
+            Some((table, rest)) if table == motionlake::segments::table::SEGMENTS => SourceRef::in_table(table, rest),
+            _ => SourceRef::labels(source.clone()),
+        };
+        let segments = read_source(&lake, &source_ref)?;
         let mut per_frame = vec![None; image.frames];
         for seg in segments.get(&take.sequence_id).into_iter().flatten() {
             let colour = PRIMITIVE_COLOURS.iter().position(|(name, _)| *name == seg.primitive);

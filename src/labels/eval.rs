@@ -272,7 +272,7 @@ pub fn evaluate(takes: &[TakeFrames], classes: &[String]) -> Metrics {
 }
 
 /// Per-frame classes of segments under a map (`None`: unlabelled, ignored, or unknown).
-fn classes_per_frame(segments: &[Segment], frames: usize, map: &LabelMap) -> Vec<Option<usize>> {
+pub fn classes_per_frame(segments: &[Segment], frames: usize, map: &LabelMap) -> Vec<Option<usize>> {
     primitive_per_frame(segments, frames)
         .into_iter()
         .map(|p| match p.and_then(|p| map.map(p)) {

@@ -185,27 +185,33 @@ pub fn list_sources(lake: &Lake, table: &str) -> Result<BTreeMap<String, (usize,
 
 /// The segments of one source per take, each take's segments sorted by start frame.
 ///
-/// Fails with the list of available sources when the source has no rows.
+/// The name may also be a unique prefix of a source (model ids are long), or `*` for the only
+/// source of the table. Fails with the list of available sources when nothing matches.
 pub fn read_source(lake: &Lake, source: &SourceRef) -> Result<BTreeMap<String, Vec<Segment>>, LabelError> {
-    let mut out: BTreeMap<String, Vec<Segment>> = BTreeMap::new();
-    let rows = read_rows(lake, &source.table)?;
-    let mut available = std::collections::BTreeSet::new();
-    for r in rows {
-        if r.source == source.source {
-            out.entry(r.sequence_id.clone()).or_default().push(r.segment());
-        } else {
-            available.insert(r.source);
-        }
+    let mut by_source: BTreeMap<String, BTreeMap<String, Vec<Segment>>> = BTreeMap::new();
+    for r in read_rows(lake, &source.table)? {
+        by_source.entry(r.source.clone()).or_default().entry(r.sequence_id.clone()).or_default().push(r.segment());
     }
-    if out.is_empty() {
-        let list: Vec<String> = available.into_iter().collect();
+    let wanted = source.source.as_str();
+    let chosen = if by_source.contains_key(wanted) {
+        Some(wanted.to_string())
+    } else {
+        let matches: Vec<&String> = by_source.keys().filter(|k| wanted == "*" || (!wanted.is_empty() && k.starts_with(wanted))).collect();
+        match matches.as_slice() {
+            [one] => Some((*one).clone()),
+            _ => None,
+        }
+    };
+    let Some(mut out) = chosen.and_then(|c| by_source.remove(&c)) else {
+        let list: Vec<&String> = by_source.keys().collect();
+        let what = if by_source.keys().filter(|k| wanted == "*" || k.starts_with(wanted)).count() > 1 { "more than one" } else { "no" };
         return Err(LabelError::Invalid(format!(
-            "table '{}' has no label source '{}' (sources: {})",
+            "table '{}' has {what} label source matching '{}' (sources: {})",
             source.table,
             source.source,
-            if list.is_empty() { "none".to_string() } else { list.join(", ") }
+            if list.is_empty() { "none".to_string() } else { list.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ") }
         )));
-    }
+    };
     for segs in out.values_mut() {
         segs.sort_by_key(|s| (s.start, s.end));
     }

@@ -214,6 +214,23 @@ impl Snapshot {
         PartWriter::new(schema, self.dir.join(&schema.name), format!("{}-{tag}", self.run_id))
     }
 
+    /// Puts already published part files of `table` into this snapshot unchanged (hard links,
+    /// or copies across file systems), so a run that changes part of a table rewrites only
+    /// that part.
+    pub fn carry_over(&self, table: &str, files: &[PathBuf]) -> Result<(), LakeError> {
+        let dir = self.dir.join(table);
+        for file in files {
+            let Some(name) = file.file_name() else { continue };
+            let dest = dir.join(name);
+            if fs::hard_link(file, &dest).is_err() {
+                let tmp = dest.with_extension("carry.tmp");
+                fs::copy(file, &tmp).map_err(io_err("copying", file))?;
+                fs::rename(&tmp, &dest).map_err(io_err("renaming", &dest))?;
+            }
+        }
+        Ok(())
+    }
+
     /// Makes every table of this snapshot visible, one atomic rename per table, then drops old snapshots.
     pub fn publish(self) -> Result<(), LakeError> {
         sync_dir(&self.dir)?;

@@ -179,29 +179,86 @@ pub fn positions(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMa
 
 /// The motion image of one take from `motion_images`, or `None` when the take has none.
 pub fn motion_image(lake: &Lake, sequence_id: &str) -> Result<Option<crate::features::MotionImage>, LakeError> {
+    let wanted = HashSet::from([sequence_id.to_string()]);
+    Ok(motion_images(lake, Some(&wanted))?.remove(sequence_id))
+}
+
+/// The motion images of the takes in `wanted` (all when `None`), by `sequence_id`, in one pass
+/// over `motion_images`.
+pub fn motion_images(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMap<String, crate::features::MotionImage>, LakeError> {
     let t = "motion_images";
-    let mut columns: Vec<(i32, Vec<u8>)> = Vec::new();
+    let mut parts: HashMap<String, Vec<(i32, Vec<u8>)>> = HashMap::new();
     for b in lake.read_table(t)? {
         let id = column::<StringArray>(&b, t, "sequence_id")?;
         let frame = column::<Int32Array>(&b, t, "frame")?;
         let pixels = column::<arrow_array::BinaryArray>(&b, t, "pixels")?;
         for i in 0..b.num_rows() {
-            if id.value(i) == sequence_id {
-                columns.push((frame.value(i), pixels.value(i).to_vec()));
+            let sid = id.value(i);
+            if wanted.is_some_and(|w| !w.contains(sid)) {
+                continue;
             }
+            parts.entry(sid.to_string()).or_default().push((frame.value(i), pixels.value(i).to_vec()));
         }
     }
-    if columns.is_empty() {
-        return Ok(None);
+    let mut out = HashMap::with_capacity(parts.len());
+    for (id, mut columns) in parts {
+        columns.sort_by_key(|(f, _)| *f);
+        let bytes = columns[0].1.len();
+        if bytes == 0 || bytes % 3 != 0 || columns.iter().enumerate().any(|(k, (f, p))| *f as usize != k || p.len() != bytes) {
+            return Err(bad(t, &format!("take {id}: frames are not 0..n of equal height")));
+        }
+        let frames = columns.len();
+        let pixels = columns.into_iter().flat_map(|(_, p)| p).collect();
+        out.insert(id, crate::features::MotionImage { height: bytes / 3, frames, pixels });
     }
-    columns.sort_by_key(|(f, _)| *f);
-    let bytes = columns[0].1.len();
-    if bytes == 0 || bytes % 3 != 0 || columns.iter().enumerate().any(|(k, (f, p))| *f as usize != k || p.len() != bytes) {
-        return Err(bad(t, &format!("take {sequence_id}: frames are not 0..n of equal height")));
+    Ok(out)
+}
+
+/// How a take's motion image was made (the `sequences.image_*` columns).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImageInfo {
+    /// Rows (H).
+    pub height: usize,
+    /// Local frame name (`body`, `root`, `heading`).
+    pub frame: String,
+    /// Scaling mode name (`per_take`, `dataset`).
+    pub scaling: String,
+    /// Per-axis minimum and maximum of the scaling.
+    pub min: [f32; 3],
+    /// See `min`.
+    pub max: [f32; 3],
+}
+
+/// The image settings of every mapped take, by `sequence_id`.
+pub fn image_infos(lake: &Lake) -> Result<HashMap<String, ImageInfo>, LakeError> {
+    let t = "sequences";
+    let mut out = HashMap::new();
+    for b in lake.read_table(t)? {
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let height = column::<Int32Array>(&b, t, "image_height")?;
+        let frame = column::<StringArray>(&b, t, "image_frame")?;
+        let scaling = column::<StringArray>(&b, t, "image_scaling")?;
+        let min = column::<ListArray>(&b, t, "image_min")?;
+        let max = column::<ListArray>(&b, t, "image_max")?;
+        let triple = |l: &ListArray, i: usize| -> Option<[f32; 3]> {
+            let v = l.value(i);
+            let v = v.as_any().downcast_ref::<Float64Array>()?;
+            (v.len() == 3).then(|| [v.value(0) as f32, v.value(1) as f32, v.value(2) as f32])
+        };
+        for i in 0..b.num_rows() {
+            if !height.is_valid(i) || !frame.is_valid(i) || !scaling.is_valid(i) || !min.is_valid(i) || !max.is_valid(i) {
+                continue;
+            }
+            let (Some(lo), Some(hi)) = (triple(min, i), triple(max, i)) else {
+                return Err(bad(t, &format!("take {}: image_min/image_max are not 3 float64 values", id.value(i))));
+            };
+            out.insert(
+                id.value(i).to_string(),
+                ImageInfo { height: height.value(i).max(0) as usize, frame: frame.value(i).to_string(), scaling: scaling.value(i).to_string(), min: lo, max: hi },
+            );
+        }
     }
-    let frames = columns.len();
-    let pixels = columns.into_iter().flat_map(|(_, p)| p).collect();
-    Ok(Some(crate::features::MotionImage { height: bytes / 3, frames, pixels }))
+    Ok(out)
 }
 
 /// The canonical positions of every mapped take (from `motion_images.local_positions`, with the

@@ -16,6 +16,8 @@ pub const SCHEMA_FILES: &[(&str, &str)] = &[
     ("motion_images", include_str!("../../schemas/motion_images.toml")),
     ("joint_maps", include_str!("../../schemas/joint_maps.toml")),
     ("labels", include_str!("../../schemas/labels.toml")),
+    ("segments", include_str!("../../schemas/segments.toml")),
+    ("frame_predictions", include_str!("../../schemas/frame_predictions.toml")),
 ];
 
 /// One table as described by its schema file.

@@ -38,3 +38,18 @@ pub fn strings(batches: &[RecordBatch], column: &str) -> Vec<Option<String>> {
     }
     out
 }
+
+/// The ONNX Runtime library, or `None` after a SKIP message. With `MOTIONLAKE_REQUIRE_ORT=1`
+/// (set by `make test`) a missing library fails the test instead: CI must not skip silently.
+pub fn ort_lib_or_skip() -> Option<PathBuf> {
+    match motionlake::model::runtime::resolve_library(None) {
+        Ok(p) => Some(p),
+        Err(e) if std::env::var_os("MOTIONLAKE_REQUIRE_ORT").is_some_and(|v| v == "1") => {
+            panic!("MOTIONLAKE_REQUIRE_ORT=1 but ONNX Runtime is not available: {e}")
+        }
+        Err(e) => {
+            eprintln!("SKIP: ONNX Runtime is not available ({e})");
+            None
+        }
+    }
+}

@@ -1,0 +1,163 @@
+//! `motionlake segment --lake DIR --model model.onnx`
+
+use std::collections::HashSet;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use motionlake::lake::{read, Lake};
+use motionlake::model::runtime::SegmentModel;
+use motionlake::segments::{self, SegmentOptions, SegmentSummary};
+
+/// Segment every take into motion primitives with a DT-FCN model (ONNX Runtime)
+///
+/// Runs the model on the motion image of every mapped take it has not segmented yet and
+/// publishes two tables:
+///
+///   frame_predictions   one row per frame: primitive, confidence, every class's probability
+///   segments            one row per run of the most probable class: primitive, start/end
+///                       frame and time, mean and minimum confidence
+///
+/// Rows carry the model's id (a content hash), so several models live side by side; a rerun
+/// with the same model skips what it already did, and --force replaces its rows instead of
+/// adding to them. Takes run whole (exact: NormReLU's max is over the whole take); takes longer
+/// than 65,536 frames run in chunks with a receptive-field halo in two passes, which gives the
+/// same numbers with bounded memory.
+///
+/// ONNX Runtime is loaded from --ort-lib, else ORT_DYLIB_PATH, else the project's setup
+/// directory (`make setup` installs the onnxruntime==1.31.1 wheel there).
+///
+/// Examples:
+///
+///   motionlake segment --lake lake --model sample_data/models/dtfcn-sample.onnx
+///
+///   motionlake segment --lake lake --model model.onnx --force --sequence 16_27
+///
+///   motionlake eval --lake lake --reference auto:contact-v1 --candidate-table segments \
+///       --candidate <model id>
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct SegmentArgs {
+    /// The lake to read and write.
+    #[arg(long, value_name = "DIR")]
+    pub lake: PathBuf,
+
+    /// The model (an ONNX file written by `motionlake train`).
+    #[arg(long, value_name = "FILE")]
+    pub model: PathBuf,
+
+    #[command(flatten)]
+    pub runtime: RuntimeArgs,
+
+    /// Segment again takes this model already segmented, replacing its rows.
+    #[arg(long)]
+    pub force: bool,
+
+    /// Only these takes (sequence_id or a unique part of "source_path clip"); repeatable.
+    #[arg(long, value_name = "ID")]
+    pub sequence: Vec<String>,
+
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub json: bool,
+
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// Options shared by every command that runs a model.
+#[derive(Debug, Clone, Args)]
+pub struct RuntimeArgs {
+    /// The ONNX Runtime library (libonnxruntime.so.1.31.1).
+    #[arg(long, value_name = "PATH")]
+    pub ort_lib: Option<PathBuf>,
+
+    /// Takes segmented at once (0 = one per core).
+    #[arg(long, short = 'j', value_name = "N", default_value_t = 0)]
+    pub jobs: usize,
+
+    /// ONNX Runtime threads per take (0 = ONNX Runtime's default). With several takes at once,
+    /// 1 keeps every core busy without oversubscribing them.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub ort_threads: usize,
+}
+
+/// Loads the model and segments the lake; shared by `segment` and `index --model`.
+pub fn segment(lake: &Lake, model_path: &std::path::Path, runtime: &RuntimeArgs, options: &SegmentOptions, quiet: bool) -> anyhow::Result<SegmentSummary> {
+    let model = SegmentModel::load(model_path, runtime.ort_lib.as_deref(), runtime.ort_threads).with_context(|| format!("loading {}", model_path.display()))?;
+    let bar = if quiet {
+        ProgressBar::hidden()
+    } else {
+        let b = ProgressBar::new(0);
+        b.set_style(
+            ProgressStyle::with_template("segment [{bar:30}] {human_pos}/{human_len} frames {per_sec} {elapsed_precise} (eta {eta})")
+                .unwrap_or_else(|_| ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b
+    };
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(runtime.jobs).build().context("starting worker threads")?;
+    let summary = pool.install(|| segments::segment_lake(lake, &model, options, &bar))?;
+    bar.finish_and_clear();
+    Ok(summary)
+}
+
+/// Prints a summary for people.
+pub fn print_summary(s: &SegmentSummary) {
+    if s.takes == 0 {
+        println!("model {}: nothing to segment ({} takes already segmented; --force redoes them)", s.model_id, s.already_segmented);
+    } else {
+        println!(
+            "model {}: segmented {} takes ({} frames) into {} segments in {:.1} s ({:.0} frames/s of inference)",
+            s.model_id,
+            s.takes,
+            s.frames,
+            s.segments,
+            s.seconds,
+            s.frames_per_second()
+        );
+        let classes: Vec<String> = s.per_class.iter().map(|(c, n)| format!("{c} {n}")).collect();
+        println!("  segments per class: {}", classes.join(", "));
+        if s.already_segmented > 0 {
+            println!("  {} takes were already segmented by this model (kept)", s.already_segmented);
+        }
+        if s.replaced_segments > 0 {
+            println!("  replaced {} earlier segments of this model", s.replaced_segments);
+        }
+    }
+    if !s.skipped.is_empty() {
+        println!("  {} takes skipped:", s.skipped.len());
+        for t in s.skipped.iter().take(10) {
+            println!("    {}: {}", t.sequence_id, t.reason);
+        }
+    }
+}
+
+/// Runs `segment`.
+pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
+    let lake = Lake::open(&args.lake)?;
+    let only = if args.sequence.is_empty() {
+        None
+    } else {
+        let sequences = read::sequences(&lake)?;
+        let mut ids = HashSet::new();
+        for p in &args.sequence {
+            ids.insert(super::labels::find_take(&sequences, p)?.sequence_id.clone());
+        }
+        Some(ids)
+    };
+    let options = SegmentOptions { force: args.force, only, run_id: None };
+    let summary = segment(&lake, &args.model, &args.runtime, &options, args.quiet || args.json)?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&summary)?);
+    } else {
+        print_summary(&summary);
+        if summary.takes > 0 {
+            println!("tables: {}/segments, {}/frame_predictions", args.lake.display(), args.lake.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

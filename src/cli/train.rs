@@ -1,0 +1,486 @@
+//! `motionlake train --lake DIR --labels SOURCE --label-map MAP -o model.onnx`
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::{bail, Context};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+use motionlake::labels::contact;
+use motionlake::labels::eval::{Metrics, Report};
+use motionlake::labels::plot;
+use motionlake::labels::table::{SourceRef, LABELS_TABLE};
+use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
+use motionlake::lake::{read, write_atomic, Lake};
+use motionlake::model::dtfcn::Architecture;
+use motionlake::model::onnx;
+use motionlake::model::train::{self, EpochReport, Example, Holdout, TrainOptions};
+use serde::Deserialize;
+use serde_json::json;
+
+/// Train a DT-FCN on labelled takes and write it as an ONNX model
+///
+/// Trains the dilated temporal fully-convolutional network of the thesis (ch. 7.4) on the motion
+/// images of every take that SOURCE labels, with the classes of --label-map:
+///
+///   conv H x w over the image, 64 filters          dilation 1
+///   1-D convs of width w, 64/128/256/512 filters   dilations w, w^2, w^3, w^4
+///   ReLU after each, NormReLU on the last, dropout 0.5 (training only), 1 x 1 conv, softmax
+///
+/// w = 3 gives 663,562 parameters and a receptive field of 243 frames (w = 1: 225,290 / 1;
+/// w = 5: 1,101,834 / 3,125). Training uses whole takes (no windows), --batch takes per Adam
+/// step (1e-3, 0.9, 0.999), cross-entropy over the frames that have a class; unlabelled frames
+/// and frames labelled 'ignore' (e.g. masked boundaries from `labels corrupt`) carry no loss.
+///
+/// Takes are held out by take, never by frame: --holdout F keeps a seeded fraction aside and
+/// reports its metrics every epoch; --folds K runs K-fold cross-validation first (each take is
+/// held out once), then trains the exported model on all takes. --receptive-field-study trains
+/// w = 1, 3 and 5 on the same split and prints thesis Table 7.1 with held-out accuracy.
+///
+/// The ONNX file carries everything inference needs in its metadata (labels, image settings,
+/// architecture, a training summary); `motionlake segment --model FILE` reads it.
+///
+/// Options can come from a TOML file (--config): keys are the long option names with '_' for
+/// '-' (lake, labels, label_map, output, width, filters, epochs, batch, learning_rate, dropout,
+/// seed, holdout, folds, sequence); options on the command line win.
+///
+/// Examples:
+///
+///   motionlake labels auto --lake lake
+///   motionlake train --lake lake --labels auto:contact-v1 --label-map mixed-10 -o model.onnx
+///
+///   motionlake train --config pipelines/train-sample.toml
+///
+///   motionlake train --lake lake --labels noise:r30 --folds 7 --epochs 100 --report cv.json
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct TrainArgs {
+    /// The lake to read (needs motion images and a label source).
+    #[arg(long, value_name = "DIR")]
+    pub lake: Option<PathBuf>,
+
+    /// The label source to learn [default: auto:contact-v1].
+    #[arg(long, value_name = "SOURCE")]
+    pub labels: Option<String>,
+
+    /// Table holding the label source.
+    #[arg(long, value_name = "TABLE")]
+    pub labels_table: Option<String>,
+
+    /// Classes: a built-in map (walk-3, walk-7, mixed-3, mixed-5, mixed-6, mixed-10) or a TOML
+    /// file [default: mixed-10].
+    #[arg(long, value_name = "MAP")]
+    pub label_map: Option<String>,
+
+    /// Where to write the model (ONNX).
+    #[arg(short, long, value_name = "FILE")]
+    pub output: Option<PathBuf>,
+
+    /// Read options from this TOML file (command-line options override it).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+
+    /// Kernel width w of every hidden layer (odd) [default: 3].
+    #[arg(long, value_name = "W")]
+    pub width: Option<usize>,
+
+    /// Filters per hidden layer, comma-separated [default: 64,64,128,256,512].
+    #[arg(long, value_name = "LIST", value_delimiter = ',')]
+    pub filters: Option<Vec<usize>>,
+
+    /// Passes over the training takes [default: 100].
+    #[arg(long, value_name = "N")]
+    pub epochs: Option<usize>,
+
+    /// Takes per optimizer step [default: 8].
+    #[arg(long, value_name = "N")]
+    pub batch: Option<usize>,
+
+    /// Adam's learning rate [default: 0.001].
+    #[arg(long, value_name = "RATE")]
+    pub learning_rate: Option<f64>,
+
+    /// Dropout before the classifier [default: 0.5].
+    #[arg(long, value_name = "P")]
+    pub dropout: Option<f64>,
+
+    /// Seed for weights, shuffling, dropout and the split [default: 1].
+    #[arg(long, value_name = "N")]
+    pub seed: Option<u64>,
+
+    /// Hold out this fraction of the takes (0 trains on all) [default: 0.2].
+    #[arg(long, value_name = "FRACTION")]
+    pub holdout: Option<f64>,
+
+    /// K-fold cross-validation by take before training the exported model on all takes.
+    #[arg(long, value_name = "K", conflicts_with = "holdout")]
+    pub folds: Option<usize>,
+
+    /// Train w = 1, 3 and 5 on the same split and report parameters, receptive field and
+    /// accuracy (thesis Table 7.1); writes no model unless -o is given (then the w = 3 one).
+    #[arg(long)]
+    pub receptive_field_study: bool,
+
+    /// Only these takes (sequence_id or a unique part of "source_path clip"); repeatable.
+    #[arg(long, value_name = "ID")]
+    pub sequence: Vec<String>,
+
+    /// Worker threads (0 = one per core).
+    #[arg(long, short = 'j', value_name = "N", default_value_t = 0)]
+    pub jobs: usize,
+
+    /// Write the full report (per-epoch figures, metrics) as JSON here.
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+
+    /// Draw the held-out confusion matrix as a PNG here.
+    #[arg(long, value_name = "FILE")]
+    pub confusion: Option<PathBuf>,
+
+    /// Print the report as JSON on stdout instead of text.
+    #[arg(long)]
+    pub json: bool,
+
+    /// No progress bar.
+    #[arg(long, short)]
+    pub quiet: bool,
+}
+
+/// The TOML form of the options.
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrainConfig {
+    lake: Option<PathBuf>,
+    labels: Option<String>,
+    labels_table: Option<String>,
+    label_map: Option<String>,
+    output: Option<PathBuf>,
+    width: Option<usize>,
+    filters: Option<Vec<usize>>,
+    epochs: Option<usize>,
+    batch: Option<usize>,
+    learning_rate: Option<f64>,
+    dropout: Option<f64>,
+    seed: Option<u64>,
+    holdout: Option<f64>,
+    folds: Option<usize>,
+    #[serde(default)]
+    sequence: Vec<String>,
+    /// Free text for people (ignored).
+    #[allow(dead_code)]
+    description: Option<String>,
+}
+
+fn load_config(path: &Path) -> anyhow::Result<TrainConfig> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut c: TrainConfig = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    // Paths in a config file are relative to the directory it is run from (the project root for
+    // pipelines/*.toml), as on the command line.
+    if c.lake.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
+        c.lake = None;
+    }
+    Ok(c)
+}
+
+fn progress(quiet: bool, epochs: usize, what: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{prefix} epoch {pos}/{len} [{bar:30}] {elapsed_precise} (eta {eta}) {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> "),
+    );
+    bar.set_prefix(what.to_string());
+    bar
+}
+
+fn epoch_message(r: &EpochReport) -> String {
+    let held = r.holdout_accuracy.map_or(String::new(), |a| format!("  held-out {a:.1}%"));
+    format!("loss {:.3}  train {:.1}%{held}", r.loss, r.train_accuracy)
+}
+
+/// One training run's outcome.
+struct Trained {
+    net: motionlake::model::DtFcn,
+    epochs: Vec<EpochReport>,
+    holdout: Option<Metrics>,
+}
+
+fn run_one(arch: Architecture, tr: &[&Example], held: &[&Example], options: &TrainOptions, classes: &[String], bar: &ProgressBar) -> anyhow::Result<Trained> {
+    let (net, epochs) = train::train(arch, tr, held, options, |r| {
+        bar.set_message(epoch_message(r));
+        bar.inc(1);
+    })?;
+    let holdout = if held.is_empty() { None } else { Some(train::evaluate_examples(&net, held, classes)?) };
+    Ok(Trained { net, epochs, holdout })
+}
+
+fn metrics_json(m: &Metrics) -> serde_json::Value {
+    json!({
+        "accuracy": m.all.accuracy,
+        "edit": m.all.edit,
+        "f1": m.all.f1,
+        "accuracy_without_none": m.without_none.as_ref().map(|w| w.accuracy),
+        "f1_without_none": m.without_none.as_ref().map(|w| w.f1.clone()),
+        "frames": m.all.frames,
+        "takes": m.takes,
+    })
+}
+
+fn metrics_line(m: &Metrics) -> String {
+    format!(
+        "accuracy {:.1}%  edit {:.1}  F1@{{10,25,50}} {:.1} / {:.1} / {:.1}  ({} takes, {} frames)",
+        m.all.accuracy,
+        m.all.edit,
+        m.all.f1.first().copied().unwrap_or(0.0),
+        m.all.f1.get(1).copied().unwrap_or(0.0),
+        m.all.f1.get(2).copied().unwrap_or(0.0),
+        m.takes,
+        m.all.frames
+    )
+}
+
+/// Runs `train`.
+pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
+    let config = match &args.config {
+        Some(p) => load_config(p)?,
+        None => TrainConfig::default(),
+    };
+    if args.jobs > 0 {
+        // The global pool: training's per-take gradients run on it.
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(args.jobs).build_global();
+    }
+    let Some(lake_dir) = args.lake.clone().or(config.lake.clone()) else {
+        bail!("no lake: give --lake DIR (or `lake = \"...\"` in --config)");
+    };
+    let lake = Lake::open(&lake_dir)?;
+    let source_name = args.labels.clone().or(config.labels.clone()).unwrap_or_else(|| contact::SOURCE.to_string());
+    let table = args.labels_table.clone().or(config.labels_table.clone()).unwrap_or_else(|| LABELS_TABLE.to_string());
+    let map_name = args.label_map.clone().or(config.label_map.clone()).unwrap_or_else(|| DEFAULT_MAP.to_string());
+    let map = LabelMap::load(&map_name)?;
+    let output = args.output.clone().or(config.output.clone());
+    let defaults = TrainOptions::default();
+    let options = TrainOptions {
+        epochs: args.epochs.or(config.epochs).unwrap_or(defaults.epochs),
+        batch: args.batch.or(config.batch).unwrap_or(defaults.batch),
+        learning_rate: args.learning_rate.or(config.learning_rate).unwrap_or(defaults.learning_rate),
+        dropout: args.dropout.or(config.dropout).unwrap_or(defaults.dropout),
+        seed: args.seed.or(config.seed).unwrap_or(defaults.seed),
+        ..defaults
+    };
+    let width = args.width.or(config.width).unwrap_or(3);
+    let filters = args.filters.clone().or(config.filters.clone()).unwrap_or_else(|| Architecture::thesis(3, 2).filters);
+    let folds = args.folds.or(if args.holdout.is_some() { None } else { config.folds });
+    let holdout_fraction = args.holdout.or(if args.folds.is_some() { None } else { config.holdout }).unwrap_or(0.2);
+    if output.is_none() && folds.is_none() && !args.receptive_field_study {
+        bail!("no output: give -o model.onnx (or `output = \"...\"` in --config), or --folds / --receptive-field-study to only evaluate");
+    }
+    let patterns: Vec<String> = if args.sequence.is_empty() { config.sequence.clone() } else { args.sequence.clone() };
+    let only = if patterns.is_empty() {
+        None
+    } else {
+        let sequences = read::sequences(&lake)?;
+        let mut ids = HashSet::new();
+        for p in &patterns {
+            ids.insert(super::labels::find_take(&sequences, p)?.sequence_id.clone());
+        }
+        Some(ids)
+    };
+    let source = SourceRef::in_table(table, source_name);
+    let data = train::load_training_data(&lake, &source, &map, only.as_ref())?;
+    let examples: Vec<&Example> = data.examples.iter().collect();
+    let classes = map.classes.clone();
+    let arch_for = |w: usize| Architecture { width: w, height: data.image.height, filters: filters.clone(), classes: classes.len() };
+    let arch = arch_for(width);
+    arch.validate()?;
+    if !args.json {
+        eprintln!(
+            "training DT-FCN w={} ({} parameters, receptive field {} frames) on {} takes ({} frames) labelled by '{source}', classes of '{}'",
+            arch.width,
+            arch.parameter_count(),
+            arch.receptive_field(),
+            examples.len(),
+            examples.iter().map(|e| e.frames).sum::<usize>(),
+            map.name
+        );
+        if !data.without_image.is_empty() {
+            eprintln!("  {} labelled takes have no motion image (not mapped) and are left out", data.without_image.len());
+        }
+        if !data.without_classes.is_empty() {
+            eprintln!("  {} labelled takes have no frame of a '{}' class and are left out", data.without_classes.len(), map.name);
+        }
+    }
+    let mut report = json!({
+        "label_source": source.to_string(),
+        "label_map": map.name,
+        "options": options,
+        "architecture": arch,
+        "parameters": arch.parameter_count(),
+        "receptive_field": arch.receptive_field(),
+    });
+    let mut summary_lines: Vec<String> = Vec::new();
+
+    // Cross-validation.
+    if let Some(k) = folds {
+        let mut fold_reports = Vec::new();
+        let mut pooled: Vec<motionlake::labels::eval::TakeFrames> = Vec::new();
+        for index in 0..k {
+            let (tr, held) = train::split(&data.examples, Holdout::Fold { k, index }, options.seed)?;
+            let tr: Vec<&Example> = tr.iter().map(|&i| &data.examples[i]).collect();
+            let held: Vec<&Example> = held.iter().map(|&i| &data.examples[i]).collect();
+            let bar = progress(args.quiet || args.json, options.epochs, &format!("fold {}/{k}", index + 1));
+            let t = run_one(arch.clone(), &tr, &held, &TrainOptions { eval_every: options.epochs, ..options.clone() }, &classes, &bar)?;
+            bar.finish_and_clear();
+            let m = t.holdout.as_ref().context("a fold holds out no take")?;
+            let last = t.epochs.last().copied();
+            summary_lines.push(format!("fold {}/{k}: train {:.1}%  held-out {}", index + 1, last.map_or(0.0, |l| l.train_accuracy), metrics_line(m)));
+            for ex in &held {
+                let predicted = train::predict_classes(&t.net, ex)?;
+                pooled.push(motionlake::labels::eval::TakeFrames {
+                    sequence_id: ex.sequence_id.clone(),
+                    reference: ex.targets.iter().map(|&c| (c >= 0).then_some(c as usize)).collect(),
+                    candidate: predicted.into_iter().map(Some).collect(),
+                });
+            }
+            fold_reports.push(json!({ "fold": index, "train_takes": tr.len(), "held_out_takes": held.len(), "train_accuracy": last.map(|l| l.train_accuracy), "held_out": metrics_json(m) }));
+        }
+        let all = motionlake::labels::eval::evaluate(&pooled, &classes);
+        summary_lines.push(format!("{k}-fold, pooled over all takes: {}", metrics_line(&all)));
+        if let Some(path) = &args.confusion {
+            plot::confusion_canvas(&all.confusion, &classes, &format!("{k}-fold DT-FCN vs {source} ({})", map.name)).write_png(path)?;
+        }
+        report["cross_validation"] = json!({ "folds": k, "per_fold": fold_reports, "pooled": metrics_json(&all) });
+    }
+
+    // Receptive-field study (thesis Table 7.1) on one held-out split.
+    let mut study_w3: Option<Trained> = None;
+    if args.receptive_field_study {
+        let fraction = if holdout_fraction > 0.0 { holdout_fraction } else { 0.2 };
+        let (tr, held) = train::split(&data.examples, Holdout::Fraction(fraction), options.seed)?;
+        let tr: Vec<&Example> = tr.iter().map(|&i| &data.examples[i]).collect();
+        let held: Vec<&Example> = held.iter().map(|&i| &data.examples[i]).collect();
+        let mut rows = Vec::new();
+        summary_lines.push("| w | parameters | receptive field | train acc. | held-out acc. | edit | F1@50 | s/epoch |".into());
+        summary_lines.push("|---:|---:|---:|---:|---:|---:|---:|---:|".into());
+        for w in [1, 3, 5] {
+            let a = arch_for(w);
+            let bar = progress(args.quiet || args.json, options.epochs, &format!("w={w}"));
+            let t = run_one(a.clone(), &tr, &held, &TrainOptions { eval_every: options.epochs, ..options.clone() }, &classes, &bar)?;
+            bar.finish_and_clear();
+            let m = t.holdout.as_ref().context("the split holds out no take")?;
+            let last = t.epochs.last().copied().context("no epoch")?;
+            summary_lines.push(format!(
+                "| {w} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} |",
+                a.parameter_count(),
+                a.receptive_field(),
+                last.train_accuracy,
+                m.all.accuracy,
+                m.all.edit,
+                m.all.f1.get(2).copied().unwrap_or(0.0),
+                last.seconds / options.epochs as f64
+            ));
+            rows.push(json!({ "width": w, "parameters": a.parameter_count(), "receptive_field": a.receptive_field(), "train_accuracy": last.train_accuracy, "held_out": metrics_json(m), "seconds_per_epoch": last.seconds / options.epochs as f64 }));
+            if w == 3 && w == width {
+                study_w3 = Some(t);
+            }
+        }
+        report["receptive_field_study"] = json!(rows);
+    }
+
+    // The exported model.
+    if let Some(output) = &output {
+        let (trained, tr_n, held_n) = match study_w3 {
+            Some(t) if folds.is_none() => {
+                let (tr, held) = train::split(&data.examples, Holdout::Fraction(if holdout_fraction > 0.0 { holdout_fraction } else { 0.2 }), options.seed)?;
+                (t, tr, held)
+            }
+            _ => {
+                let holdout = if folds.is_some() || holdout_fraction <= 0.0 { Holdout::None } else { Holdout::Fraction(holdout_fraction) };
+                let (tr, held) = train::split(&data.examples, holdout, options.seed)?;
+                let trs: Vec<&Example> = tr.iter().map(|&i| &data.examples[i]).collect();
+                let helds: Vec<&Example> = held.iter().map(|&i| &data.examples[i]).collect();
+                let bar = progress(args.quiet || args.json, options.epochs, "model");
+                let t = run_one(arch.clone(), &trs, &helds, &options, &classes, &bar)?;
+                bar.finish_and_clear();
+                (t, tr, held)
+            }
+        };
+        let trs: Vec<&Example> = tr_n.iter().map(|&i| &data.examples[i]).collect();
+        let helds: Vec<&Example> = held_n.iter().map(|&i| &data.examples[i]).collect();
+        let last = trained.epochs.last().copied().context("no epoch")?;
+        let seconds = last.seconds;
+        let mut training = json!({
+            "label_source": source.to_string(),
+            "train": train::describe(&trs),
+            "held_out": train::describe(&helds),
+            "held_out_takes": helds.iter().map(|e| e.sequence_id.clone()).collect::<Vec<_>>(),
+            "epochs": options.epochs,
+            "batch": options.batch,
+            "learning_rate": options.learning_rate,
+            "dropout": options.dropout,
+            "seed": options.seed,
+            "final_loss": last.loss,
+            "train_accuracy": last.train_accuracy,
+            "seconds": seconds,
+        });
+        if let Some(m) = &trained.holdout {
+            training["held_out_metrics"] = metrics_json(m);
+            summary_lines.push(format!("held-out: {}", metrics_line(m)));
+            if folds.is_none() {
+                if let Some(path) = &args.confusion {
+                    plot::confusion_canvas(&m.confusion, &classes, &format!("DT-FCN vs {source} ({}), held out", map.name)).write_png(path)?;
+                }
+            }
+        }
+        if let Some(cv) = report.get("cross_validation") {
+            training["cross_validation"] = cv["pooled"].clone();
+        }
+        let card = train::model_card(&trained.net, &map, &data.image, training);
+        let bytes = onnx::export(&trained.net, &card)?;
+        let model_id = onnx::model_id(&trained.net, &card)?;
+        if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        write_atomic(output, &bytes).with_context(|| format!("writing {}", output.display()))?;
+        summary_lines.push(format!(
+            "model {model_id}: {} ({} KiB), {} epochs in {:.0} s ({:.2} s/epoch), final loss {:.3}, train accuracy {:.1}%",
+            output.display(),
+            bytes.len() / 1024,
+            options.epochs,
+            seconds,
+            seconds / options.epochs as f64,
+            last.loss,
+            last.train_accuracy
+        ));
+        report["model"] = json!({ "path": output, "model_id": model_id, "epochs": trained.epochs, "held_out": trained.holdout.as_ref().map(metrics_json) });
+        if let (Some(m), false) = (&trained.holdout, args.json) {
+            let r = Report {
+                reference: source.to_string(),
+                candidate: format!("model {model_id}"),
+                label_map: map.name.clone(),
+                only_in_reference: Vec::new(),
+                only_in_candidate: Vec::new(),
+                unknown_primitives: Default::default(),
+                metrics: m.clone(),
+            };
+            println!("{}", r.markdown());
+        }
+    }
+    if let Some(path) = &args.report {
+        write_atomic(path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        for l in summary_lines {
+            println!("{l}");
+        }
+        if let Some(p) = &args.confusion {
+            println!("confusion matrix: {}", p.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}

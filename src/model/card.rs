@@ -1,0 +1,60 @@
+//! What a model file says about itself: everything inference needs to rebuild its input and
+//! name its output, stored in the ONNX file's `metadata_props`.
+
+use serde::{Deserialize, Serialize};
+
+use super::dtfcn::Architecture;
+use super::ModelError;
+
+/// Format tag of the metadata; bumped when a key's meaning changes.
+pub const CARD_FORMAT: &str = "motionlake-dtfcn/1";
+
+/// The metadata of a trained DT-FCN.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelCard {
+    /// [`CARD_FORMAT`].
+    pub format: String,
+    /// Content hash of weights and card (hex, 16 digits): the `model_id` of its predictions.
+    pub model_id: String,
+    /// Class names in output order.
+    pub labels: Vec<String>,
+    /// The label map the classes come from (`mixed-10`, a file name, ...).
+    pub label_map: String,
+    /// Network shape (width, H, filters, classes).
+    pub architecture: Architecture,
+    /// Receptive field in frames.
+    pub receptive_field: usize,
+    /// Canonical joint names in image row order (before the resize to H rows).
+    pub canonical_joints: Vec<String>,
+    /// Local frame of the image (`body`, `root`, `heading`).
+    pub image_frame: String,
+    /// Image scaling (`per_take` or `dataset`).
+    pub image_scaling: String,
+    /// Dataset ranges (leg lengths) when `image_scaling` is `dataset`: min then max per axis.
+    pub dataset_ranges: Option<([f32; 3], [f32; 3])>,
+    /// How it was trained: a free-form summary (takes, frames, epochs, seed, label source, metrics).
+    pub training: serde_json::Value,
+    /// The motionlake version that wrote it.
+    pub motionlake_version: String,
+}
+
+impl ModelCard {
+    /// Checks the card against itself: label count, shape.
+    pub fn validate(&self) -> Result<(), ModelError> {
+        if self.format != CARD_FORMAT {
+            return Err(ModelError::new(format!("model format '{}' is not '{CARD_FORMAT}'", self.format)));
+        }
+        self.architecture.validate()?;
+        if self.labels.len() != self.architecture.classes {
+            return Err(ModelError::new(format!(
+                "the model names {} labels but has {} output classes",
+                self.labels.len(),
+                self.architecture.classes
+            )));
+        }
+        if self.receptive_field != self.architecture.receptive_field() {
+            return Err(ModelError::new(format!("receptive field {} does not match the architecture's {}", self.receptive_field, self.architecture.receptive_field())));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,30 @@
+//! The segmentation model: the DT-FCN of thesis ch. 7 ([`dtfcn`]), its training ([`train`]),
+//! ONNX export ([`onnx`]) and inference through ONNX Runtime ([`runtime`]).
+//!
+//! Training runs on our own forward/backward passes (exact, gradient-checked in `f64`); inference
+//! runs the exported ONNX graph, so the file a user ships is the model the lake was segmented with.
+
+pub mod card;
+pub mod dtfcn;
+pub mod experiment;
+pub mod onnx;
+pub mod runtime;
+pub mod train;
+
+pub use card::ModelCard;
+pub use dtfcn::{Architecture, DtFcn, Network};
+
+/// Anything that goes wrong building, training, exporting or running a model.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{message}")]
+pub struct ModelError {
+    /// What went wrong, for people.
+    pub message: String,
+}
+
+impl ModelError {
+    /// An error with a message.
+    pub fn new(message: impl Into<String>) -> ModelError {
+        ModelError { message: message.into() }
+    }
+}

@@ -1,0 +1,302 @@
+//! Segment tables: a model's per-frame probabilities become `frame_predictions` rows and
+//! `segments` (maximal runs of the arg-max class), written into the lake.
+//!
+//! Input: a loaded [`SegmentModel`] and the lake's motion images. Output: the two tables, one
+//! snapshot per run. Rows of other models are carried over untouched (their part files are
+//! hard-linked into the new snapshot); a rerun of the same model segments only the takes it has
+//! not segmented yet, or, with `force`, replaces its rows for the takes it segments again — so
+//! reruns never duplicate.
+
+pub mod table;
+
+use std::collections::{BTreeMap, HashSet};
+use std::time::Instant;
+
+use indicatif::ProgressBar;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::lake::{read, Lake, LakeError};
+use crate::model::runtime::SegmentModel;
+use crate::model::ModelError;
+
+/// One run of frames with the same most probable class.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct PredictedSegment {
+    /// Class index in the model's label order.
+    pub class: usize,
+    /// First frame.
+    pub start: usize,
+    /// One past the last frame.
+    pub end: usize,
+    /// Mean probability of `class` over the frames.
+    pub confidence: f32,
+    /// Lowest probability of `class` over the frames.
+    pub min_confidence: f32,
+}
+
+/// Per-frame arg-max (first class on ties) of frame-major probabilities `[frames][classes]`.
+pub fn argmax_per_frame(probabilities: &[f32], classes: usize) -> Vec<usize> {
+    probabilities
+        .chunks_exact(classes.max(1))
+        .map(|p| p.iter().enumerate().fold(0, |b, (k, &v)| if v > p[b] { k } else { b }))
+        .collect()
+}
+
+/// Segments from frame-major probabilities: maximal runs of the arg-max; they tile the take.
+pub fn segments_from_probabilities(probabilities: &[f32], classes: usize) -> Vec<PredictedSegment> {
+    let best = argmax_per_frame(probabilities, classes);
+    let mut out: Vec<PredictedSegment> = Vec::new();
+    let mut sum = 0.0f64;
+    for (f, &c) in best.iter().enumerate() {
+        let p = probabilities[f * classes + c];
+        match out.last_mut() {
+            Some(s) if s.class == c => {
+                s.end = f + 1;
+                s.min_confidence = s.min_confidence.min(p);
+                sum += f64::from(p);
+            }
+            _ => {
+                if let Some(s) = out.last_mut() {
+                    s.confidence = (sum / s.end.saturating_sub(s.start).max(1) as f64) as f32;
+                }
+                out.push(PredictedSegment { class: c, start: f, end: f + 1, confidence: p, min_confidence: p });
+                sum = f64::from(p);
+            }
+        }
+    }
+    if let Some(s) = out.last_mut() {
+        s.confidence = (sum / s.end.saturating_sub(s.start).max(1) as f64) as f32;
+    }
+    out
+}
+
+/// What can stop a segment run (a single take's failure is not one of them).
+#[derive(Debug, thiserror::Error)]
+pub enum SegmentError {
+    /// Reading or writing the lake.
+    #[error("lake: {0}")]
+    Lake(#[from] LakeError),
+    /// The model.
+    #[error("model: {0}")]
+    Model(#[from] ModelError),
+    /// A table schema.
+    #[error(transparent)]
+    Schema(#[from] crate::lake::schema::SchemaError),
+    /// Building a batch.
+    #[error("building a '{table}' batch: {message}")]
+    Arrow {
+        /// Table.
+        table: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// How a segment run behaves.
+#[derive(Debug, Clone, Default)]
+pub struct SegmentOptions {
+    /// Segment again takes this model already segmented (replacing its rows).
+    pub force: bool,
+    /// Only these takes (all mapped takes when `None`).
+    pub only: Option<HashSet<String>>,
+    /// The run id (a fresh one when `None`).
+    pub run_id: Option<String>,
+}
+
+/// A take the run could not segment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SkippedTake {
+    /// The take.
+    pub sequence_id: String,
+    /// Why.
+    pub reason: String,
+}
+
+/// What a segment run did.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SegmentSummary {
+    /// The model.
+    pub model_id: String,
+    /// The run id of the published snapshot (`None` when there was nothing to do).
+    pub run_id: Option<String>,
+    /// Takes segmented now.
+    pub takes: usize,
+    /// Their frames.
+    pub frames: usize,
+    /// Segments written.
+    pub segments: usize,
+    /// Takes this model had segmented before (skipped unless `force`).
+    pub already_segmented: usize,
+    /// Takes whose image does not fit the model, or whose inference failed.
+    pub skipped: Vec<SkippedTake>,
+    /// Rows of this model replaced (with `force`).
+    pub replaced_segments: usize,
+    /// Segments per class over this run's takes.
+    pub per_class: BTreeMap<String, usize>,
+    /// Inference time, seconds (wall).
+    pub inference_seconds: f64,
+    /// Whole run, seconds.
+    pub seconds: f64,
+}
+
+impl SegmentSummary {
+    /// Inference throughput, frames per second.
+    pub fn frames_per_second(&self) -> f64 {
+        if self.inference_seconds > 0.0 {
+            self.frames as f64 / self.inference_seconds
+        } else {
+            0.0
+        }
+    }
+}
+
+/// Images are read and inferred in groups of at most this many frames, bounding memory.
+const FRAMES_PER_GROUP: usize = 1 << 20;
+
+/// Why a take's image does not fit the model, if it does not.
+fn image_mismatch(model: &SegmentModel, info: &read::ImageInfo) -> Option<String> {
+    let card = model.card();
+    if info.height != card.architecture.height || info.frame != card.image_frame || info.scaling != card.image_scaling {
+        return Some(format!(
+            "its motion image is {} rows, '{}' frame, '{}' scaling; the model reads {} rows, '{}', '{}' (re-index with matching --image-* options)",
+            info.height, info.frame, info.scaling, card.architecture.height, card.image_frame, card.image_scaling
+        ));
+    }
+    if let Some((min, max)) = card.dataset_ranges {
+        let close = |a: &[f32; 3], b: &[f32; 3]| a.iter().zip(b).all(|(x, y)| (x - y).abs() <= 1e-4 * x.abs().max(1.0));
+        if !close(&min, &info.min) || !close(&max, &info.max) {
+            return Some(format!("its dataset ranges {:?}..{:?} differ from the model's {min:?}..{max:?}", info.min, info.max));
+        }
+    }
+    None
+}
+
+/// Segments the lake's mapped takes with `model` and publishes `segments` and
+/// `frame_predictions`. `progress` counts frames.
+pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions, progress: &ProgressBar) -> Result<SegmentSummary, SegmentError> {
+    let started = Instant::now();
+    let model_id = model.card().model_id.clone();
+    if !table::valid_model_id(&model_id) {
+        return Err(ModelError::new(format!("model id '{model_id}' is not 1 to 64 letters, digits, '-' or '_'")).into());
+    }
+    let sequences = read::sequences(lake)?;
+    let infos = read::image_infos(lake)?;
+    let existing = table::existing(lake, &model_id)?;
+    let mut summary = SegmentSummary {
+        model_id: model_id.clone(),
+        run_id: None,
+        takes: 0,
+        frames: 0,
+        segments: 0,
+        already_segmented: 0,
+        skipped: Vec::new(),
+        replaced_segments: 0,
+        per_class: BTreeMap::new(),
+        inference_seconds: 0.0,
+        seconds: 0.0,
+    };
+    let mut todo: Vec<(String, f64, usize)> = Vec::new();
+    for s in &sequences {
+        if options.only.as_ref().is_some_and(|o| !o.contains(&s.sequence_id)) {
+            continue;
+        }
+        let Some(info) = infos.get(&s.sequence_id) else { continue };
+        if existing.segmented.contains(&s.sequence_id) && !options.force {
+            summary.already_segmented += 1;
+            continue;
+        }
+        if let Some(reason) = image_mismatch(model, info) {
+            summary.skipped.push(SkippedTake { sequence_id: s.sequence_id.clone(), reason });
+            continue;
+        }
+        todo.push((s.sequence_id.clone(), s.fps, s.frame_count));
+    }
+    if todo.is_empty() {
+        summary.seconds = started.elapsed().as_secs_f64();
+        return Ok(summary);
+    }
+    progress.set_length(todo.iter().map(|t| t.2 as u64).sum());
+    let run_id = options.run_id.clone().unwrap_or_else(|| crate::labels::table::new_run_id(lake));
+    let replacing: HashSet<String> = todo.iter().map(|t| t.0.clone()).collect();
+    let mut writer = table::SegmentWriter::begin(lake, &run_id, &model_id, &existing, &replacing)?;
+    summary.replaced_segments = writer.replaced_segments;
+    let labels = model.card().labels.clone();
+    let classes = labels.len();
+    let mut group: Vec<&(String, f64, usize)> = Vec::new();
+    let mut group_frames = 0;
+    let mut groups: Vec<Vec<&(String, f64, usize)>> = Vec::new();
+    for t in &todo {
+        if !group.is_empty() && group_frames + t.2 > FRAMES_PER_GROUP {
+            groups.push(std::mem::take(&mut group));
+            group_frames = 0;
+        }
+        group_frames += t.2;
+        group.push(t);
+    }
+    groups.push(group);
+    for group in groups {
+        let wanted: HashSet<String> = group.iter().map(|t| t.0.clone()).collect();
+        let images = read::motion_images(lake, Some(&wanted))?;
+        let t0 = Instant::now();
+        let results: Vec<(&(String, f64, usize), Result<Vec<f32>, ModelError>)> = group
+            .par_iter()
+            .map(|t| {
+                let r = match images.get(&t.0) {
+                    Some(image) => model.predict(image),
+                    None => Err(ModelError::new("the take has no rows in motion_images")),
+                };
+                progress.inc(t.2 as u64);
+                (*t, r)
+            })
+            .collect();
+        summary.inference_seconds += t0.elapsed().as_secs_f64();
+        for ((id, fps, _), result) in results {
+            let probabilities = match result {
+                Ok(p) => p,
+                Err(e) => {
+                    summary.skipped.push(SkippedTake { sequence_id: id.clone(), reason: e.to_string() });
+                    continue;
+                }
+            };
+            let frames = probabilities.len() / classes.max(1);
+            let segments = segments_from_probabilities(&probabilities, classes);
+            for s in &segments {
+                *summary.per_class.entry(labels[s.class].clone()).or_default() += 1;
+            }
+            writer.write_take(id, *fps, &labels, &probabilities, &segments)?;
+            summary.takes += 1;
+            summary.frames += frames;
+            summary.segments += segments.len();
+        }
+    }
+    writer.publish()?;
+    summary.run_id = Some(run_id);
+    summary.seconds = started.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn runs_of_the_argmax_tile_the_take() {
+        // 6 frames, 3 classes.
+        let p = [
+            0.7, 0.2, 0.1, //
+            0.6, 0.3, 0.1, //
+            0.2, 0.5, 0.3, //
+            0.4, 0.4, 0.2, // tie: first class wins
+            0.1, 0.1, 0.8, //
+            0.1, 0.2, 0.7,
+        ];
+        assert_eq!(argmax_per_frame(&p, 3), vec![0, 0, 1, 0, 2, 2]);
+        let s = segments_from_probabilities(&p, 3);
+        let spans: Vec<(usize, usize, usize)> = s.iter().map(|s| (s.class, s.start, s.end)).collect();
+        assert_eq!(spans, vec![(0, 0, 2), (1, 2, 3), (0, 3, 4), (2, 4, 6)]);
+        assert!((s[0].confidence - 0.65).abs() < 1e-6 && (s[0].min_confidence - 0.6).abs() < 1e-6);
+        assert!((s[3].confidence - 0.75).abs() < 1e-6 && (s[3].min_confidence - 0.7).abs() < 1e-6);
+        assert!(segments_from_probabilities(&[], 3).is_empty());
+    }
+}

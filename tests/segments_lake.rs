@@ -1,0 +1,226 @@
+//! `segment` end to end on real takes: a model trained on the auto-labels segments the lake
+//! through ONNX Runtime; the two tables match their schemas, segments tile every take, reruns
+//! never duplicate, several models live side by side, and `eval` scores a model's segments.
+
+mod common;
+
+use std::collections::{BTreeMap, HashSet};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use arrow_array::{Array, Float32Array, Int32Array, ListArray, StringArray};
+use indicatif::ProgressBar;
+use motionlake::index::{self, IndexOptions};
+use motionlake::labels::contact::{self, ContactParams};
+use motionlake::labels::eval::evaluate_sources;
+use motionlake::labels::table::SourceRef;
+use motionlake::labels::vocab::LabelMap;
+use motionlake::lake::schema::TableSchema;
+use motionlake::lake::{read, Lake};
+use motionlake::model::dtfcn::Architecture;
+use motionlake::model::onnx;
+use motionlake::model::runtime::{self, SegmentModel};
+use motionlake::model::train::{self, Example, TrainOptions};
+use motionlake::segments::{segment_lake, SegmentOptions};
+
+fn ort_lib() -> Option<PathBuf> {
+    common::ort_lib_or_skip()
+}
+
+/// A labelled lake of the CMU and GAMES-105 takes and a model trained on it for a few epochs.
+fn setup(dir: &Path, epochs: usize, seed: u64) -> Option<(Lake, PathBuf)> {
+    let roots = vec![common::corpus("permissive/cmu")?, common::corpus("permissive/games105")?];
+    index::run(&roots, &dir.join("lake"), &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
+    let lake = Lake::open(&dir.join("lake")).unwrap();
+    contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
+    let model = train_model(&lake, &dir.join(format!("model-{seed}.onnx")), epochs, seed);
+    Some((lake, model))
+}
+
+fn train_model(lake: &Lake, path: &Path, epochs: usize, seed: u64) -> PathBuf {
+    let map = LabelMap::builtin("mixed-10").unwrap();
+    let data = train::load_training_data(lake, &SourceRef::labels(contact::SOURCE), &map, None).unwrap();
+    let examples: Vec<&Example> = data.examples.iter().collect();
+    let options = TrainOptions { epochs, seed, ..TrainOptions::default() };
+    let (net, _) = train::train(Architecture::thesis(3, 10), &examples, &[], &options, |_| {}).unwrap();
+    let card = train::model_card(&net, &map, &data.image, serde_json::json!({ "test": true }));
+    std::fs::write(path, onnx::export(&net, &card).unwrap()).unwrap();
+    path.to_path_buf()
+}
+
+fn strings(lake: &Lake, table: &str, column: &str) -> Vec<String> {
+    lake.read_table(table)
+        .unwrap()
+        .iter()
+        .flat_map(|b| {
+            let a = b.column_by_name(column).unwrap().as_any().downcast_ref::<StringArray>().unwrap().clone();
+            (0..a.len()).map(move |i| a.value(i).to_string())
+        })
+        .collect()
+}
+
+#[test]
+fn segments_tile_every_take_and_reruns_never_duplicate() {
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lib) = ort_lib() else { return };
+    let Some((lake, model_path)) = setup(tmp.path(), 5, 1) else {
+        eprintln!("SKIP: shared corpus not found");
+        return;
+    };
+    let model = SegmentModel::load(&model_path, Some(&lib), 1).unwrap();
+    let id = model.card().model_id.clone();
+    let summary = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
+    let sequences = read::sequences(&lake).unwrap();
+    let mapped: Vec<_> = sequences.iter().filter(|s| s.ok && s.frame_count > 0).collect();
+    assert_eq!(summary.takes, mapped.len(), "{:?}", summary.skipped);
+    assert!(summary.skipped.is_empty());
+    let frames: usize = mapped.iter().map(|s| s.frame_count).sum();
+    assert_eq!(summary.frames, frames);
+
+    // Both tables match their schema files.
+    for table in ["segments", "frame_predictions"] {
+        let schema = TableSchema::load(table).unwrap().arrow();
+        for b in lake.read_table(table).unwrap() {
+            assert_eq!(b.schema(), schema, "{table}");
+        }
+    }
+    // frame_predictions: one row per frame, probabilities in label order summing to 1, the
+    // primitive is their arg-max and confidence its probability.
+    let mut per_take: BTreeMap<String, Vec<i32>> = BTreeMap::new();
+    for b in lake.read_table("frame_predictions").unwrap() {
+        let ids = b.column_by_name("sequence_id").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+        let frame = b.column_by_name("frame").unwrap().as_any().downcast_ref::<Int32Array>().unwrap();
+        let prim = b.column_by_name("primitive").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
+        let conf = b.column_by_name("confidence").unwrap().as_any().downcast_ref::<Float32Array>().unwrap();
+        let probs = b.column_by_name("probabilities").unwrap().as_any().downcast_ref::<ListArray>().unwrap();
+        for i in 0..b.num_rows() {
+            let p = probs.value(i);
+            let p = p.as_any().downcast_ref::<Float32Array>().unwrap();
+            assert_eq!(p.len(), 10);
+            let sum: f32 = p.values().iter().sum();
+            assert!((sum - 1.0).abs() < 1e-4, "probabilities sum to {sum}");
+            let best = (0..10).fold(0, |b, k| if p.value(k) > p.value(b) { k } else { b });
+            assert_eq!(prim.value(i), model.card().labels[best]);
+            assert_eq!(conf.value(i), p.value(best));
+            per_take.entry(ids.value(i).to_string()).or_default().push(frame.value(i));
+        }
+    }
+    assert_eq!(per_take.len(), mapped.len());
+    for s in &mapped {
+        let mut f = per_take[&s.sequence_id].clone();
+        f.sort();
+        assert_eq!(f, (0..s.frame_count as i32).collect::<Vec<_>>(), "{}", s.source_path);
+    }
+    // segments tile 0..frame_count per take, in index order, with consistent confidences.
+    let segs = motionlake::labels::table::read_source(&lake, &SourceRef::in_table("segments", id.clone())).unwrap();
+    assert_eq!(segs.len(), mapped.len());
+    for s in &mapped {
+        let list = &segs[&s.sequence_id];
+        assert_eq!(list.first().unwrap().start, 0);
+        assert_eq!(list.last().unwrap().end, s.frame_count);
+        for w in list.windows(2) {
+            assert_eq!(w[0].end, w[1].start);
+            assert_ne!(w[0].primitive, w[1].primitive, "adjacent segments of one class are merged");
+        }
+    }
+    let rows = strings(&lake, "segments", "model_id").len();
+    assert_eq!(rows, summary.segments);
+
+    // A rerun does nothing; --force replaces, never adds.
+    let again = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
+    assert_eq!((again.takes, again.already_segmented, again.run_id.clone()), (0, mapped.len(), None));
+    let forced = segment_lake(&lake, &model, &SegmentOptions { force: true, ..Default::default() }, &ProgressBar::hidden()).unwrap();
+    assert_eq!(forced.takes, mapped.len());
+    assert_eq!(forced.replaced_segments, rows);
+    assert_eq!(strings(&lake, "segments", "model_id").len(), rows);
+    assert_eq!(strings(&lake, "frame_predictions", "model_id").len(), frames);
+    // Forcing one take rewrites only that take's rows.
+    let one = mapped[0].sequence_id.clone();
+    let only = SegmentOptions { force: true, only: Some(HashSet::from([one.clone()])), ..Default::default() };
+    let partial = segment_lake(&lake, &model, &only, &ProgressBar::hidden()).unwrap();
+    assert_eq!(partial.takes, 1);
+    assert_eq!(strings(&lake, "frame_predictions", "model_id").len(), frames);
+    let run_ids: HashSet<String> = strings(&lake, "segments", "run_id").into_iter().collect();
+    assert_eq!(run_ids.len(), 2, "one take from the partial run, the rest from the forced run");
+
+    // A second model lives beside the first.
+    let second = train_model(&lake, &tmp.path().join("second.onnx"), 2, 2);
+    let model2 = SegmentModel::load(&second, Some(&lib), 1).unwrap();
+    assert_ne!(model2.card().model_id, id);
+    segment_lake(&lake, &model2, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
+    let models: HashSet<String> = strings(&lake, "frame_predictions", "model_id").into_iter().collect();
+    assert_eq!(models.len(), 2);
+    assert_eq!(strings(&lake, "frame_predictions", "model_id").len(), 2 * frames);
+    assert_eq!(strings(&lake, "segments", "model_id").iter().filter(|m| **m == id).count(), rows);
+
+    // eval reads a model's segments as a label source.
+    let map = LabelMap::builtin("mixed-10").unwrap();
+    let r = evaluate_sources(&lake, &SourceRef::labels(contact::SOURCE), &SourceRef::in_table("segments", id), &map, None).unwrap();
+    assert!(r.metrics.all.frames > 0 && r.metrics.takes > 5);
+}
+
+#[test]
+fn cli_segment_and_index_with_model() {
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lib) = ort_lib() else { return };
+    let Some((lake, model)) = setup(tmp.path(), 2, 3) else { return };
+    let bin = env!("CARGO_BIN_EXE_motionlake");
+    let out = Command::new(bin)
+        .args(["segment", "--lake"])
+        .arg(lake.root())
+        .arg("--model")
+        .arg(&model)
+        .arg("--ort-lib")
+        .arg(&lib)
+        .arg("--json")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["takes"].as_u64().unwrap() > 5);
+
+    // A model file that is not ONNX: a clear error and exit status 2, the lake untouched.
+    let bad = tmp.path().join("bad.onnx");
+    std::fs::write(&bad, b"not a model").unwrap();
+    let before = std::fs::read_link(lake.root().join("segments")).unwrap();
+    let out = Command::new(bin).args(["segment", "--lake"]).arg(lake.root()).arg("--model").arg(&bad).arg("--ort-lib").arg(&lib).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.onnx"), "{err}");
+    assert_eq!(std::fs::read_link(lake.root().join("segments")).unwrap(), before);
+
+    // index --model segments a fresh lake in the same run.
+    let lake2 = tmp.path().join("lake2");
+    let out = Command::new(bin)
+        .arg("index")
+        .arg(common::corpus("permissive/games105").unwrap())
+        .arg("--lake")
+        .arg(&lake2)
+        .arg("--model")
+        .arg(&model)
+        .arg("--ort-lib")
+        .arg(&lib)
+        .arg("--quiet")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("segmented 6 takes"), "{stdout}");
+    let lake2 = Lake::open(&lake2).unwrap();
+    assert_eq!(strings(&lake2, "segments", "sequence_id").iter().collect::<HashSet<_>>().len(), 6);
+
+    // Without a library the error says how to get one.
+    let out = Command::new(bin)
+        .args(["segment", "--lake"])
+        .arg(lake.root())
+        .arg("--model")
+        .arg(&model)
+        .arg("--ort-lib")
+        .arg(tmp.path().join("missing/libonnxruntime.so"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("onnxruntime==1.31.1") || err.contains("make setup"), "{err}");
+    let _ = runtime::resolve_library(None);
+}
