@@ -293,7 +293,14 @@ fn eval_cli_prints_markdown_json_and_a_confusion_png() {
     // An unknown source names the ones there are.
     let out = bin().args(["eval", "--reference", "import:nope.csv", "--candidate", "auto:contact-v1"]).arg("--lake").arg(&root).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!out.status.success() && stderr.contains("no label source 'import:nope.csv'") && stderr.contains("import:walks.csv"), "{stderr}");
+    assert!(!out.status.success() && stderr.contains("no label source matching 'import:nope.csv'") && stderr.contains("import:walks.csv"), "{stderr}");
+
+    // A unique prefix names a source; an ambiguous one is refused with the list.
+    let prefix = table::read_source(&lake, &SourceRef::labels("noise:r1")).unwrap();
+    assert_eq!(prefix, a);
+    let out = bin().args(["eval", "--reference", "*", "--candidate", "auto:contact-v1"]).arg("--lake").arg(&root).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("more than one label source matching '*'"), "{stderr}");
 
     // explain draws a picture and prints the steps.
     let pic = tmp.path().join("explain.png");
