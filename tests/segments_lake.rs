@@ -19,7 +19,7 @@ use motionlake::lake::schema::TableSchema;
 use motionlake::lake::{read, Lake};
 use motionlake::model::dtfcn::Architecture;
 use motionlake::model::onnx;
-use motionlake::model::runtime::{self, SegmentModel};
+use motionlake::model::runtime::SegmentModel;
 use motionlake::model::train::{self, Example, TrainOptions};
 use motionlake::segments::{segment_lake, SegmentOptions};
 
@@ -159,22 +159,20 @@ fn segments_tile_every_take_and_reruns_never_duplicate() {
     assert!(r.metrics.all.frames > 0 && r.metrics.takes > 5);
 }
 
+/// `motionlake segment --lake LAKE --model MODEL --ort-lib LIB`.
+fn segment_cmd(lake: &Path, model: &Path, lib: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_motionlake"));
+    c.args(["segment", "--lake"]).arg(lake).arg("--model").arg(model).arg("--ort-lib").arg(lib);
+    c
+}
+
 #[test]
 fn cli_segment_and_index_with_model() {
     let tmp = tempfile::tempdir().unwrap();
     let Some(lib) = ort_lib() else { return };
     let Some((lake, model)) = setup(tmp.path(), 2, 3) else { return };
     let bin = env!("CARGO_BIN_EXE_motionlake");
-    let out = Command::new(bin)
-        .args(["segment", "--lake"])
-        .arg(lake.root())
-        .arg("--model")
-        .arg(&model)
-        .arg("--ort-lib")
-        .arg(&lib)
-        .arg("--json")
-        .output()
-        .unwrap();
+    let out = segment_cmd(lake.root(), &model, &lib).arg("--json").output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert!(v["takes"].as_u64().unwrap() > 5);
@@ -183,7 +181,7 @@ fn cli_segment_and_index_with_model() {
     let bad = tmp.path().join("bad.onnx");
     std::fs::write(&bad, b"not a model").unwrap();
     let before = std::fs::read_link(lake.root().join("segments")).unwrap();
-    let out = Command::new(bin).args(["segment", "--lake"]).arg(lake.root()).arg("--model").arg(&bad).arg("--ort-lib").arg(&lib).output().unwrap();
+    let out = segment_cmd(lake.root(), &bad, &lib).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("bad.onnx"), "{err}");
@@ -210,17 +208,8 @@ fn cli_segment_and_index_with_model() {
     assert_eq!(strings(&lake2, "segments", "sequence_id").iter().collect::<HashSet<_>>().len(), 6);
 
     // Without a library the error says how to get one.
-    let out = Command::new(bin)
-        .args(["segment", "--lake"])
-        .arg(lake.root())
-        .arg("--model")
-        .arg(&model)
-        .arg("--ort-lib")
-        .arg(tmp.path().join("missing/libonnxruntime.so"))
-        .output()
-        .unwrap();
+    let out = segment_cmd(lake.root(), &model, &tmp.path().join("missing/libonnxruntime.so")).output().unwrap();
     assert_eq!(out.status.code(), Some(2));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("onnxruntime==1.31.1") || err.contains("make setup"), "{err}");
-    let _ = runtime::resolve_library(None);
 }

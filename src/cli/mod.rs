@@ -21,8 +21,13 @@ pub const EXIT_FATAL: u8 = 2;
 /// Turn motion-capture archives (BVH, glTF/GLB) into a queryable Parquet motion lake.
 ///
 /// motionlake crawls directories of takes in parallel, decodes every BVH and glTF file, computes
-/// world joint positions by forward kinematics, and writes tables (sequences, skeletons, frames)
-/// that DuckDB, polars and pyarrow read by glob: DIR/<table>/*.parquet.
+/// world joint positions by forward kinematics and motion images, and writes tables (sequences,
+/// skeletons, frames, motion_images) that DuckDB, polars and pyarrow read by glob:
+/// DIR/<table>/*.parquet. It labels takes (imports, foot-contact auto-labels), trains the DT-FCN
+/// segmentation network, and segments every take into motion primitives through ONNX Runtime
+/// (tables frame_predictions and segments).
+///
+/// A typical night: index → labels auto → train (once) → segment (or index --model).
 #[derive(Debug, Parser)]
 #[command(name = "motionlake", version, about, long_about, propagate_version = true, max_term_width = 100)]
 pub struct Cli {

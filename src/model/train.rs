@@ -257,7 +257,7 @@ pub fn batch_gradient(net: &DtFcn, batch: &[&Example], dropout: Option<(u64, f64
         return Ok((net.zeros_like(), LossStats::default()));
     }
     let scale = 1.0 / scored as f64;
-    batch
+    let parts: Vec<(DtFcn, LossStats)> = batch
         .par_iter()
         .map(|ex| {
             let mut grad = net.zeros_like();
@@ -266,12 +266,18 @@ pub fn batch_gradient(net: &DtFcn, batch: &[&Example], dropout: Option<(u64, f64
             let stats = net.loss_and_gradient(&ex.input, ex.frames, &ex.targets, scale, d, &mut grad)?;
             Ok((grad, stats))
         })
-        .try_reduce_with(|(mut g, mut s), (g2, s2)| {
-            g.accumulate(&g2);
-            s.add(s2);
-            Ok((g, s))
-        })
-        .unwrap_or_else(|| Ok((net.zeros_like(), LossStats::default())))
+        .collect::<Result<_, ModelError>>()?;
+    // Summed in batch order, not in whatever order the threads finish: training is bit-for-bit
+    // reproducible from its seed.
+    let mut parts = parts.into_iter();
+    let Some((mut grad, mut stats)) = parts.next() else {
+        return Ok((net.zeros_like(), LossStats::default()));
+    };
+    for (g, s) in parts {
+        grad.accumulate(&g);
+        stats.add(s);
+    }
+    Ok((grad, stats))
 }
 
 /// Arg-max class per frame.
