@@ -53,7 +53,8 @@ run: setup build
 	@echo "The lake is in $(LAKE)/: sequences, skeletons, frames, motion_images, joint_maps, labels,"
 	@echo "segments and frame_predictions (the sample DT-FCN's output, $(SAMPLE_MODEL))."
 	@echo "out/16_27.png: a CMU walk with a 90° turn, its auto-labels and the model's segments under it;"
-	@echo "out/confusion.png: the model against the auto-labels. Try:"
+	@echo "out/confusion.png: the model against the auto-labels (these are its own training takes; held out"
+	@echo "by take it scores 62 % frame accuracy, see docs/model.md). Try:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
 test: setup
