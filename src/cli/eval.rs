@@ -9,7 +9,7 @@ use motionlake::labels::eval;
 use motionlake::labels::plot;
 use motionlake::labels::table::{SourceRef, LABELS_TABLE};
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
-use motionlake::lake::{read, Lake};
+use motionlake::lake::Lake;
 
 /// Compare two label sources: frame accuracy, edit score, F1@{10,25,50}, confusion matrix
 ///
@@ -87,16 +87,7 @@ pub struct EvalArgs {
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
     let map = LabelMap::load(&args.label_map)?;
-    let only = if args.sequence.is_empty() {
-        None
-    } else {
-        let sequences = read::sequences(&lake)?;
-        let mut ids = std::collections::HashSet::new();
-        for p in &args.sequence {
-            ids.insert(super::labels::find_take(&sequences, p)?.sequence_id.clone());
-        }
-        Some(ids)
-    };
+    let only = super::labels::selected(&lake, &args.sequence)?;
     let reference = SourceRef::in_table(args.reference_table.clone(), args.reference.clone());
     let candidate = SourceRef::in_table(args.candidate_table.clone(), args.candidate.clone());
     let report = eval::evaluate_sources(&lake, &reference, &candidate, &map, only.as_ref()).context("evaluating")?;

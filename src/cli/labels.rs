@@ -342,7 +342,8 @@ fn run_import(args: ImportArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-fn selected(lake: &Lake, patterns: &[String]) -> anyhow::Result<Option<HashSet<String>>> {
+/// The takes `--sequence` patterns name (`None` when there are none: every take).
+pub fn selected(lake: &Lake, patterns: &[String]) -> anyhow::Result<Option<HashSet<String>>> {
     if patterns.is_empty() {
         return Ok(None);
     }

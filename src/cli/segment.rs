@@ -1,13 +1,12 @@
 //! `motionlake segment --lake DIR --model model.onnx`
 
-use std::collections::HashSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use motionlake::lake::{read, Lake};
+use motionlake::lake::Lake;
 use motionlake::model::runtime::SegmentModel;
 use motionlake::segments::{self, SegmentOptions, SegmentSummary};
 
@@ -139,16 +138,7 @@ pub fn print_summary(s: &SegmentSummary) {
 /// Runs `segment`.
 pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
-    let only = if args.sequence.is_empty() {
-        None
-    } else {
-        let sequences = read::sequences(&lake)?;
-        let mut ids = HashSet::new();
-        for p in &args.sequence {
-            ids.insert(super::labels::find_take(&sequences, p)?.sequence_id.clone());
-        }
-        Some(ids)
-    };
+    let only = super::labels::selected(&lake, &args.sequence)?;
     let options = SegmentOptions { force: args.force, only, run_id: None };
     let summary = segment(&lake, &args.model, &args.runtime, &options, args.quiet || args.json)?;
     if args.json {

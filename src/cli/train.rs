@@ -1,6 +1,5 @@
 //! `motionlake train --lake DIR --labels SOURCE --label-map MAP -o model.onnx`
 
-use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -12,7 +11,7 @@ use motionlake::labels::eval::{Metrics, Report};
 use motionlake::labels::plot;
 use motionlake::labels::table::{SourceRef, LABELS_TABLE};
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
-use motionlake::lake::{read, write_atomic, Lake};
+use motionlake::lake::{write_atomic, Lake};
 use motionlake::model::dtfcn::Architecture;
 use motionlake::model::onnx;
 use motionlake::model::train::{self, EpochReport, Example, Holdout, TrainOptions};
@@ -279,16 +278,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         bail!("no output: give -o model.onnx (or `output = \"...\"` in --config), or --folds / --receptive-field-study to only evaluate");
     }
     let patterns: Vec<String> = if args.sequence.is_empty() { config.sequence.clone() } else { args.sequence.clone() };
-    let only = if patterns.is_empty() {
-        None
-    } else {
-        let sequences = read::sequences(&lake)?;
-        let mut ids = HashSet::new();
-        for p in &patterns {
-            ids.insert(super::labels::find_take(&sequences, p)?.sequence_id.clone());
-        }
-        Some(ids)
-    };
+    let only = super::labels::selected(&lake, &patterns)?;
     let source = SourceRef::in_table(table, source_name);
     let data = train::load_training_data(&lake, &source, &map, only.as_ref())?;
     let examples: Vec<&Example> = data.examples.iter().collect();
