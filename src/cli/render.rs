@@ -64,6 +64,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
             Some((table, rest)) if table == motionlake::segments::table::SEGMENTS => SourceRef::in_table(table, rest),
             _ => SourceRef::labels(source.clone()),
         };
+        let source_ref = motionlake::labels::table::resolve(&lake, &source_ref)?;
         let segments = read_source(&lake, &source_ref)?;
         let mut per_frame = vec![None; image.frames];
         for seg in segments.get(&take.sequence_id).into_iter().flatten() {
@@ -72,7 +73,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
                 *slot = colour;
             }
         }
-        strips.push(LabelStrip { name: source.clone(), per_frame });
+        strips.push(LabelStrip { name: source_ref.to_string(), per_frame });
     }
     let options = RenderOptions { px_per_frame: args.px_per_frame.max(1), ..RenderOptions::default() };
     features::render_png_with(&image, &strips, &PRIMITIVE_COLOURS, &options, &args.output)

@@ -310,6 +310,8 @@ pub fn evaluate_sources(
     map: &LabelMap,
     only: Option<&HashSet<String>>,
 ) -> Result<Report, LabelError> {
+    let reference = &table::resolve(lake, reference)?;
+    let candidate = &table::resolve(lake, candidate)?;
     let refs = table::read_source(lake, reference)?;
     let cands = table::read_source(lake, candidate)?;
     let sequences: BTreeMap<String, usize> = read::sequences(lake)?.into_iter().map(|s| (s.sequence_id, s.frame_count)).collect();

@@ -183,35 +183,39 @@ pub fn list_sources(lake: &Lake, table: &str) -> Result<BTreeMap<String, (usize,
     Ok(takes.into_iter().map(|(s, t)| (s.clone(), (t.len(), segments.get(&s).copied().unwrap_or(0)))).collect())
 }
 
+/// The source `source` names: itself when it exists, else the one source it is a unique prefix
+/// of, or, for `*`, the table's only source.
+pub fn resolve(lake: &Lake, source: &SourceRef) -> Result<SourceRef, LabelError> {
+    let names: std::collections::BTreeSet<String> = read_rows(lake, &source.table)?.into_iter().map(|r| r.source).collect();
+    let wanted = source.source.as_str();
+    if names.contains(wanted) {
+        return Ok(source.clone());
+    }
+    let matches: Vec<&String> = names.iter().filter(|k| wanted == "*" || (!wanted.is_empty() && k.starts_with(wanted))).collect();
+    match matches.as_slice() {
+        [one] => Ok(SourceRef { table: source.table.clone(), source: (*one).clone() }),
+        many => Err(LabelError::Invalid(format!(
+            "table '{}' has {} label source matching '{}' (sources: {})",
+            source.table,
+            if many.is_empty() { "no" } else { "more than one" },
+            source.source,
+            if names.is_empty() { "none".to_string() } else { names.iter().map(String::as_str).collect::<Vec<_>>().join(", ") }
+        ))),
+    }
+}
+
 /// The segments of one source per take, each take's segments sorted by start frame.
 ///
-/// The name may also be a unique prefix of a source (model ids are long), or `*` for the only
-/// source of the table. Fails with the list of available sources when nothing matches.
+/// The name is resolved as [`resolve`] does (exact, unique prefix, or `*`). Fails with the list
+/// of available sources when nothing matches.
 pub fn read_source(lake: &Lake, source: &SourceRef) -> Result<BTreeMap<String, Vec<Segment>>, LabelError> {
-    let mut by_source: BTreeMap<String, BTreeMap<String, Vec<Segment>>> = BTreeMap::new();
+    let source = resolve(lake, source)?;
+    let mut out: BTreeMap<String, Vec<Segment>> = BTreeMap::new();
     for r in read_rows(lake, &source.table)? {
-        by_source.entry(r.source.clone()).or_default().entry(r.sequence_id.clone()).or_default().push(r.segment());
-    }
-    let wanted = source.source.as_str();
-    let chosen = if by_source.contains_key(wanted) {
-        Some(wanted.to_string())
-    } else {
-        let matches: Vec<&String> = by_source.keys().filter(|k| wanted == "*" || (!wanted.is_empty() && k.starts_with(wanted))).collect();
-        match matches.as_slice() {
-            [one] => Some((*one).clone()),
-            _ => None,
+        if r.source == source.source {
+            out.entry(r.sequence_id.clone()).or_default().push(r.segment());
         }
-    };
-    let Some(mut out) = chosen.and_then(|c| by_source.remove(&c)) else {
-        let list: Vec<&String> = by_source.keys().collect();
-        let what = if by_source.keys().filter(|k| wanted == "*" || k.starts_with(wanted)).count() > 1 { "more than one" } else { "no" };
-        return Err(LabelError::Invalid(format!(
-            "table '{}' has {what} label source matching '{}' (sources: {})",
-            source.table,
-            source.source,
-            if list.is_empty() { "none".to_string() } else { list.iter().map(|s| s.as_str()).collect::<Vec<_>>().join(", ") }
-        )));
-    };
+    }
     for segs in out.values_mut() {
         segs.sort_by_key(|s| (s.start, s.end));
     }
