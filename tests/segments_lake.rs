@@ -213,3 +213,50 @@ fn cli_segment_and_index_with_model() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("onnxruntime==1.31.1") || err.contains("make setup"), "{err}");
 }
+
+#[test]
+fn a_changed_file_is_segmented_again_and_replaced() {
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lib) = ort_lib() else { return };
+    let Some(games) = common::corpus("permissive/games105") else { return };
+    // A private copy of the GAMES-105 takes, so one file can change.
+    let root = tmp.path().join("archive");
+    std::fs::create_dir_all(&root).unwrap();
+    for e in std::fs::read_dir(&games).unwrap().flatten() {
+        if e.path().extension().is_some_and(|x| x == "bvh") {
+            std::fs::copy(e.path(), root.join(e.file_name())).unwrap();
+        }
+    }
+    let lake_dir = tmp.path().join("lake");
+    let opts = IndexOptions { jobs: 2, ..IndexOptions::default() };
+    index::run(std::slice::from_ref(&root), &lake_dir, &opts, &ProgressBar::hidden()).unwrap();
+    let lake = Lake::open(&lake_dir).unwrap();
+    contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
+    let model_path = train_model(&lake, &tmp.path().join("m.onnx"), 2, 4);
+    let model = SegmentModel::load(&model_path, Some(&lib), 1).unwrap();
+    let first = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
+    assert_eq!((first.takes, first.changed), (6, 0));
+    let rows = strings(&lake, "frame_predictions", "model_id").len();
+
+    // Edit one take: drop its last frame (and fix its frame count), then re-index.
+    let file = root.join("walkF.bvh");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let mut lines: Vec<&str> = text.lines().collect();
+    while lines.last().is_some_and(|l| l.trim().is_empty()) {
+        lines.pop();
+    }
+    lines.pop();
+    let frames_line = lines.iter().position(|l| l.trim_start().starts_with("Frames:")).unwrap();
+    let n: usize = lines[frames_line].split_whitespace().nth(1).unwrap().parse().unwrap();
+    let fixed = format!("Frames: {}", n - 1);
+    lines[frames_line] = &fixed;
+    std::fs::write(&file, lines.join("\n") + "\n").unwrap();
+    index::run(std::slice::from_ref(&root), &lake_dir, &opts, &ProgressBar::hidden()).unwrap();
+
+    let again = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
+    assert_eq!((again.takes, again.changed, again.already_segmented), (1, 1, 5), "only the edited take runs again");
+    assert_eq!(strings(&lake, "frame_predictions", "model_id").len(), rows - 1, "its old rows are replaced, one frame fewer");
+    let hashes: HashSet<String> = strings(&lake, "segments", "content_hash").into_iter().collect();
+    let current: HashSet<String> = read::sequences(&lake).unwrap().into_iter().map(|s| s.content_hash).collect();
+    assert!(hashes.is_subset(&current), "every segment row names its take's current file");
+}

@@ -123,6 +123,9 @@ pub fn print_summary(s: &SegmentSummary) {
         if s.already_segmented > 0 {
             println!("  {} takes were already segmented by this model (kept)", s.already_segmented);
         }
+        if s.changed > 0 {
+            println!("  {} takes changed since this model segmented them: segmented again", s.changed);
+        }
         if s.replaced_segments > 0 {
             println!("  replaced {} earlier segments of this model", s.replaced_segments);
         }

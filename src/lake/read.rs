@@ -30,6 +30,9 @@ pub struct SequenceInfo {
     pub fps: f64,
     /// Key into `skeletons` (empty for failed takes).
     pub skeleton_id: String,
+    /// BLAKE3 of the source file (empty when it could not be read): later stages tell a changed
+    /// take from one they already processed by it.
+    pub content_hash: String,
 }
 
 fn bad(table: &str, what: &str) -> LakeError {
@@ -64,6 +67,7 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
         let frames = column::<Int64Array>(&b, t, "frame_count")?;
         let fps = column::<Float64Array>(&b, t, "fps")?;
         let skel = column::<StringArray>(&b, t, "skeleton_id")?;
+        let hash = column::<StringArray>(&b, t, "content_hash")?;
         for i in 0..b.num_rows() {
             let ok = status.value(i) == "ok";
             out.push(SequenceInfo {
@@ -75,6 +79,7 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
                 frame_count: if frames.is_valid(i) { frames.value(i).max(0) as usize } else { 0 },
                 fps: if fps.is_valid(i) { fps.value(i) } else { 0.0 },
                 skeleton_id: text(skel, i),
+                content_hash: text(hash, i),
             });
         }
     }

@@ -4,8 +4,8 @@
 //! Input: a loaded [`SegmentModel`] and the lake's motion images. Output: the two tables, one
 //! snapshot per run. Rows of other models are carried over untouched (their part files are
 //! hard-linked into the new snapshot); a rerun of the same model segments only the takes it has
-//! not segmented yet, or, with `force`, replaces its rows for the takes it segments again — so
-//! reruns never duplicate.
+//! not segmented yet or whose file changed since (`sequences.content_hash`), or, with `force`,
+//! every take — replacing its rows for the takes it segments again, so reruns never duplicate.
 
 pub mod table;
 
@@ -128,6 +128,8 @@ pub struct SegmentSummary {
     pub segments: usize,
     /// Takes this model had segmented before (skipped unless `force`).
     pub already_segmented: usize,
+    /// Takes segmented again because their file changed since (their old rows replaced).
+    pub changed: usize,
     /// Takes whose image does not fit the model, or whose inference failed.
     pub skipped: Vec<SkippedTake>,
     /// Rows of this model replaced (with `force`).
@@ -190,27 +192,33 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
         frames: 0,
         segments: 0,
         already_segmented: 0,
+        changed: 0,
         skipped: Vec::new(),
         replaced_segments: 0,
         per_class: BTreeMap::new(),
         inference_seconds: 0.0,
         seconds: 0.0,
     };
-    let mut todo: Vec<(String, f64, usize)> = Vec::new();
+    // (sequence_id, fps, frames, content hash)
+    let mut todo: Vec<(String, f64, usize, String)> = Vec::new();
     for s in &sequences {
         if options.only.as_ref().is_some_and(|o| !o.contains(&s.sequence_id)) {
             continue;
         }
         let Some(info) = infos.get(&s.sequence_id) else { continue };
-        if existing.segmented.contains(&s.sequence_id) && !options.force {
-            summary.already_segmented += 1;
-            continue;
+        match existing.segmented.get(&s.sequence_id) {
+            Some(hash) if *hash == s.content_hash && !options.force => {
+                summary.already_segmented += 1;
+                continue;
+            }
+            Some(hash) if *hash != s.content_hash => summary.changed += 1,
+            _ => {}
         }
         if let Some(reason) = image_mismatch(model, info) {
             summary.skipped.push(SkippedTake { sequence_id: s.sequence_id.clone(), reason });
             continue;
         }
-        todo.push((s.sequence_id.clone(), s.fps, s.frame_count));
+        todo.push((s.sequence_id.clone(), s.fps, s.frame_count, s.content_hash.clone()));
     }
     if todo.is_empty() {
         summary.seconds = started.elapsed().as_secs_f64();
@@ -223,9 +231,9 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
     summary.replaced_segments = writer.replaced_segments;
     let labels = model.card().labels.clone();
     let classes = labels.len();
-    let mut group: Vec<&(String, f64, usize)> = Vec::new();
+    let mut group: Vec<&(String, f64, usize, String)> = Vec::new();
     let mut group_frames = 0;
-    let mut groups: Vec<Vec<&(String, f64, usize)>> = Vec::new();
+    let mut groups: Vec<Vec<&(String, f64, usize, String)>> = Vec::new();
     for t in &todo {
         if !group.is_empty() && group_frames + t.2 > FRAMES_PER_GROUP {
             groups.push(std::mem::take(&mut group));
@@ -239,7 +247,7 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
         let wanted: HashSet<String> = group.iter().map(|t| t.0.clone()).collect();
         let images = read::motion_images(lake, Some(&wanted))?;
         let t0 = Instant::now();
-        let results: Vec<(&(String, f64, usize), Result<Vec<f32>, ModelError>)> = group
+        let results: Vec<(&(String, f64, usize, String), Result<Vec<f32>, ModelError>)> = group
             .par_iter()
             .map(|t| {
                 let r = match images.get(&t.0) {
@@ -251,7 +259,7 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
             })
             .collect();
         summary.inference_seconds += t0.elapsed().as_secs_f64();
-        for ((id, fps, _), result) in results {
+        for ((id, fps, _, hash), result) in results {
             let probabilities = match result {
                 Ok(p) => p,
                 Err(e) => {
@@ -264,7 +272,7 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
             for s in &segments {
                 *summary.per_class.entry(labels[s.class].clone()).or_default() += 1;
             }
-            writer.write_take(id, *fps, &labels, &probabilities, &segments)?;
+            writer.write_take(id, hash, *fps, &labels, &probabilities, &segments)?;
             summary.takes += 1;
             summary.frames += frames;
             summary.segments += segments.len();

@@ -25,8 +25,8 @@ const TABLES: [&str; 2] = [SEGMENTS, FRAME_PREDICTIONS];
 /// The published part files of both tables, with the (model, take) pairs each holds.
 #[derive(Debug, Default)]
 pub struct Existing {
-    /// Takes the model has rows for in `segments`.
-    pub segmented: HashSet<String>,
+    /// Takes the model has rows for in `segments`, with the content hash they were made from.
+    pub segmented: HashMap<String, String>,
     files: HashMap<&'static str, Vec<(PathBuf, HashSet<(String, String)>)>>,
 }
 
@@ -34,19 +34,26 @@ fn parquet_err(path: &std::path::Path) -> impl Fn(parquet::errors::ParquetError)
     move |source| LakeError::Parquet { path: path.to_path_buf(), source }
 }
 
-/// (model_id, sequence_id) pairs of one part file, reading only those two columns.
-fn keys_of(path: &std::path::Path, table: &str) -> Result<HashSet<(String, String)>, LakeError> {
+/// (model_id, sequence_id) pairs of one part file, reading only those columns (and, for
+/// `segments`, each pair's content hash into `hashes`).
+fn keys_of(path: &std::path::Path, table: &str, hashes: &mut HashMap<(String, String), String>) -> Result<HashSet<(String, String)>, LakeError> {
     let file = File::open(path).map_err(|source| LakeError::Io { op: "opening", path: path.to_path_buf(), source })?;
     let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err(path))?;
-    let mask = ProjectionMask::columns(builder.parquet_schema(), ["sequence_id", "model_id"]);
+    let columns: &[&str] = if table == SEGMENTS { &["sequence_id", "model_id", "content_hash"] } else { &["sequence_id", "model_id"] };
+    let mask = ProjectionMask::columns(builder.parquet_schema(), columns.iter().copied());
     let mut out = HashSet::new();
     for batch in builder.with_projection(mask).build().map_err(parquet_err(path))? {
         let batch = batch.map_err(|e| LakeError::Parquet { path: path.to_path_buf(), source: e.into() })?;
         let (Some(ids), Some(models)) = (string_column(&batch, "sequence_id"), string_column(&batch, "model_id")) else {
             return Err(LakeError::Corrupt { table: table.to_string(), message: format!("{}: no sequence_id/model_id columns", path.display()) });
         };
+        let content = string_column(&batch, "content_hash");
         for i in 0..batch.num_rows() {
-            out.insert((models.value(i).to_string(), ids.value(i).to_string()));
+            let key = (models.value(i).to_string(), ids.value(i).to_string());
+            if let Some(c) = content {
+                hashes.insert(key.clone(), c.value(i).to_string());
+            }
+            out.insert(key);
         }
     }
     Ok(out)
@@ -61,12 +68,13 @@ pub fn existing(lake: &Lake, model_id: &str) -> Result<Existing, LakeError> {
     let mut out = Existing::default();
     for table in TABLES {
         let mut files = Vec::new();
+        let mut hashes = HashMap::new();
         for path in lake.table_files(table)? {
-            let keys = keys_of(&path, table)?;
-            if table == SEGMENTS {
-                out.segmented.extend(keys.iter().filter(|(m, _)| m == model_id).map(|(_, s)| s.clone()));
-            }
+            let keys = keys_of(&path, table, &mut hashes)?;
             files.push((path, keys));
+        }
+        if table == SEGMENTS {
+            out.segmented.extend(hashes.into_iter().filter(|((m, _), _)| m == model_id).map(|((_, s), h)| (s, h)));
         }
         out.files.insert(table, files);
     }
@@ -139,7 +147,15 @@ impl SegmentWriter {
     }
 
     /// Writes one take's rows.
-    pub fn write_take(&mut self, sequence_id: &str, fps: f64, labels: &[String], probabilities: &[f32], segments: &[PredictedSegment]) -> Result<(), SegmentError> {
+    pub fn write_take(
+        &mut self,
+        sequence_id: &str,
+        content_hash: &str,
+        fps: f64,
+        labels: &[String],
+        probabilities: &[f32],
+        segments: &[PredictedSegment],
+    ) -> Result<(), SegmentError> {
         fn arrow(table: &'static str) -> impl Fn(arrow_schema::ArrowError) -> SegmentError {
             move |e| SegmentError::Arrow { table: table.to_string(), message: e.to_string() }
         }
@@ -166,6 +182,7 @@ impl SegmentWriter {
                 ("end_time", Arc::new(Float64Array::from_iter_values(segments.iter().map(|s| s.end as f64 / fps)))),
                 ("confidence", Arc::new(Float32Array::from_iter_values(segments.iter().map(|s| s.confidence)))),
                 ("min_confidence", Arc::new(Float32Array::from_iter_values(segments.iter().map(|s| s.min_confidence)))),
+                ("content_hash", repeat(content_hash, n)),
                 ("model_id", repeat(&self.model_id, n)),
                 ("source", repeat(&self.model_id, n)),
                 ("run_id", repeat(&self.run_id, n)),
