@@ -260,3 +260,33 @@ fn a_changed_file_is_segmented_again_and_replaced() {
     let current: HashSet<String> = read::sequences(&lake).unwrap().into_iter().map(|s| s.content_hash).collect();
     assert!(hashes.is_subset(&current), "every segment row names its take's current file");
 }
+
+/// The model `make run` ships: it loads, says what it is, and segments the sample takes.
+#[test]
+fn the_shipped_sample_model_segments_sample_data() {
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lib) = ort_lib() else { return };
+    let path = common::sample_data().join("models/dtfcn-sample.onnx");
+    let model = SegmentModel::load(&path, Some(&lib), 1).unwrap();
+    let card = model.card();
+    assert_eq!((card.label_map.as_str(), card.architecture.width, card.receptive_field), ("mixed-10", 3, 243));
+    assert_eq!(card.labels, LabelMap::builtin("mixed-10").unwrap().classes);
+    assert_eq!(card.training["label_source"], "auto:contact-v1");
+    assert!(card.training["cross_validation"]["accuracy"].as_f64().unwrap() > 50.0, "{}", card.training);
+
+    let cmu = common::sample_data().join("cmu");
+    index::run(&[cmu], &tmp.path().join("lake"), &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
+    let lake = Lake::open(&tmp.path().join("lake")).unwrap();
+    contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
+    let s = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
+    assert_eq!(s.takes, 6);
+    // 16_27 trained the model: its steps come back, alternating as in the auto-labels.
+    let id = read::sequences(&lake).unwrap().into_iter().find(|t| t.source_path.ends_with("16_27.bvh")).unwrap().sequence_id;
+    let segs = &motionlake::labels::table::read_source(&lake, &SourceRef::in_table("segments", "*")).unwrap()[&id];
+    let steps: Vec<&str> = segs.iter().map(|s| s.primitive.as_str()).filter(|p| p.ends_with("step")).collect();
+    assert!(steps.len() >= 5, "{steps:?}");
+    let map = LabelMap::builtin("mixed-10").unwrap();
+    let only = HashSet::from([id]);
+    let r = evaluate_sources(&lake, &SourceRef::labels(contact::SOURCE), &SourceRef::in_table("segments", "*"), &map, Some(&only)).unwrap();
+    assert!(r.metrics.all.accuracy > 90.0, "{}", r.metrics.all.accuracy);
+}
