@@ -20,8 +20,8 @@ use motionlake::segments::{self, SegmentOptions, SegmentSummary};
 ///                       frame and time, mean and minimum confidence
 ///
 /// Rows carry the model's id (a content hash), so several models live side by side; a rerun
-/// with the same model skips what it already did, and --force replaces its rows instead of
-/// adding to them. Takes run whole (exact: NormReLU's max is over the whole take); takes longer
+/// with the same model skips what it already did (but redoes takes whose file changed since),
+/// and --force redoes everything; redone takes replace their rows, never add to them. Takes run whole (exact: NormReLU's max is over the whole take); takes longer
 /// than 65,536 frames run in chunks with a receptive-field halo in two passes, which gives the
 /// same numbers with bounded memory.
 ///
