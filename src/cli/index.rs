@@ -193,15 +193,13 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         );
         bar
     };
-    if let Some(model) = &args.model {
-        // Fail before the crawl, not after it, when the model or ONNX Runtime is unusable.
-        motionlake::model::runtime::SegmentModel::load(model, args.ort_lib.as_deref(), 1).with_context(|| format!("loading {}", model.display()))?;
-    }
+    let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: args.jobs.unwrap_or(0), ort_threads: 1 };
+    // Loaded before the crawl, not after it: an unusable model or ONNX Runtime fails fast.
+    let model = args.model.as_deref().map(|m| super::segment::load_model(m, &runtime)).transpose()?;
     let summary = index::run(&args.roots, &args.lake, &options, &progress).with_context(|| format!("indexing into {}", args.lake.display()))?;
-    let segmented = match &args.model {
+    let segmented = match &model {
         Some(model) => {
             let lake = motionlake::lake::Lake::open(&args.lake)?;
-            let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: args.jobs.unwrap_or(0), ort_threads: 1 };
             Some(super::segment::segment(&lake, model, &runtime, &Default::default(), args.quiet || args.json)?)
         }
         None => None,

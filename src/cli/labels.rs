@@ -264,7 +264,7 @@ pub struct ExplainArgs {
     #[arg(short, long, value_name = "FILE")]
     pub output: PathBuf,
 
-    /// Label sources to draw as extra strips, in order.
+    /// Label sources to draw as extra strips, in order (segments:<model id> for a model's).
     #[arg(long, value_name = "SOURCE")]
     pub labels: Vec<String>,
 
@@ -462,8 +462,8 @@ fn run_explain(args: ExplainArgs) -> anyhow::Result<ExitCode> {
     };
     let mut sources = vec![(contact::VERSION.to_string(), auto.segments.clone())];
     for name in &args.labels {
-        let segs = table::read_source(&lake, &SourceRef::labels(name.clone()))?;
-        sources.push((name.clone(), segs.get(&info.sequence_id).cloned().unwrap_or_default()));
+        let (source, segs) = table::read_source_named(&lake, &SourceRef::parse(name))?;
+        sources.push((source.to_string(), segs.get(&info.sequence_id).cloned().unwrap_or_default()));
     }
     let image = plot::lake_motion_image(&lake, info, plot::PICTURE_IMAGE_HEIGHT)?;
     let frames = auto.analysis.frames();

@@ -6,7 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 use motionlake::features::{self, LabelStrip, RenderOptions, PRIMITIVE_COLOURS};
-use motionlake::labels::table::{read_source, SourceRef};
+use motionlake::labels::table::{read_source_named, SourceRef};
 use motionlake::lake::{read, Lake};
 
 /// Draw a take's motion image as a PNG, with one coloured strip per label source under it
@@ -59,13 +59,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
         .with_context(|| format!("{} {} has no motion image (see sequences.mapping_notes)", take.source_path, take.clip))?;
     let mut strips = Vec::new();
     for source in &args.labels {
-        // `segments:<model id>` (or any `table:source`) reads another table with label columns.
-        let source_ref = match source.split_once(':') {
-            Some((table, rest)) if table == motionlake::segments::table::SEGMENTS => SourceRef::in_table(table, rest),
-            _ => SourceRef::labels(source.clone()),
-        };
-        let source_ref = motionlake::labels::table::resolve(&lake, &source_ref)?;
-        let segments = read_source(&lake, &source_ref)?;
+        let (source_ref, segments) = read_source_named(&lake, &SourceRef::parse(source))?;
         let mut per_frame = vec![None; image.frames];
         for seg in segments.get(&take.sequence_id).into_iter().flatten() {
             let colour = PRIMITIVE_COLOURS.iter().position(|(name, _)| *name == seg.primitive);

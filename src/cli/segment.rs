@@ -84,9 +84,14 @@ pub struct RuntimeArgs {
     pub ort_threads: usize,
 }
 
-/// Loads the model and segments the lake; shared by `segment` and `index --model`.
-pub fn segment(lake: &Lake, model_path: &std::path::Path, runtime: &RuntimeArgs, options: &SegmentOptions, quiet: bool) -> anyhow::Result<SegmentSummary> {
-    let model = SegmentModel::load(model_path, runtime.ort_lib.as_deref(), runtime.ort_threads).with_context(|| format!("loading {}", model_path.display()))?;
+/// Loads a model with the runtime options; `index --model` does it before its crawl, so an
+/// unusable model or library fails the run before any work.
+pub fn load_model(model_path: &std::path::Path, runtime: &RuntimeArgs) -> anyhow::Result<SegmentModel> {
+    SegmentModel::load(model_path, runtime.ort_lib.as_deref(), runtime.ort_threads).with_context(|| format!("loading {}", model_path.display()))
+}
+
+/// Segments the lake with a loaded model; shared by `segment` and `index --model`.
+pub fn segment(lake: &Lake, model: &SegmentModel, runtime: &RuntimeArgs, options: &SegmentOptions, quiet: bool) -> anyhow::Result<SegmentSummary> {
     let bar = if quiet {
         ProgressBar::hidden()
     } else {
@@ -99,7 +104,7 @@ pub fn segment(lake: &Lake, model_path: &std::path::Path, runtime: &RuntimeArgs,
         b
     };
     let pool = rayon::ThreadPoolBuilder::new().num_threads(runtime.jobs).build().context("starting worker threads")?;
-    let summary = pool.install(|| segments::segment_lake(lake, &model, options, &bar))?;
+    let summary = pool.install(|| segments::segment_lake(lake, model, options, &bar))?;
     bar.finish_and_clear();
     Ok(summary)
 }
@@ -143,7 +148,8 @@ pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
     let only = super::labels::selected(&lake, &args.sequence)?;
     let options = SegmentOptions { force: args.force, only, run_id: None };
-    let summary = segment(&lake, &args.model, &args.runtime, &options, args.quiet || args.json)?;
+    let model = load_model(&args.model, &args.runtime)?;
+    let summary = segment(&lake, &model, &args.runtime, &options, args.quiet || args.json)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

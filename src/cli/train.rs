@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use motionlake::labels::contact;
-use motionlake::labels::eval::{Metrics, Report};
+use motionlake::labels::eval::{evaluate, Metrics, Report, TakeFrames};
 use motionlake::labels::plot;
 use motionlake::labels::table::{SourceRef, LABELS_TABLE};
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
@@ -205,6 +205,8 @@ fn epoch_message(r: &EpochReport) -> String {
 struct Trained {
     net: motionlake::model::DtFcn,
     epochs: Vec<EpochReport>,
+    /// Predictions on the held-out takes, and their metrics.
+    holdout_takes: Vec<TakeFrames>,
     holdout: Option<Metrics>,
 }
 
@@ -213,8 +215,9 @@ fn run_one(arch: Architecture, tr: &[&Example], held: &[&Example], options: &Tra
         bar.set_message(epoch_message(r));
         bar.inc(1);
     })?;
-    let holdout = if held.is_empty() { None } else { Some(train::evaluate_examples(&net, held, classes)?) };
-    Ok(Trained { net, epochs, holdout })
+    let holdout_takes = train::predict_takes(&net, held)?;
+    let holdout = (!held.is_empty()).then(|| evaluate(&holdout_takes, classes));
+    Ok(Trained { net, epochs, holdout_takes, holdout })
 }
 
 fn metrics_json(m: &Metrics) -> serde_json::Value {
@@ -316,7 +319,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     // Cross-validation.
     if let Some(k) = folds {
         let mut fold_reports = Vec::new();
-        let mut pooled: Vec<motionlake::labels::eval::TakeFrames> = Vec::new();
+        let mut pooled: Vec<TakeFrames> = Vec::new();
         for index in 0..k {
             let (tr, held) = train::split(&data.examples, Holdout::Fold { k, index }, options.seed)?;
             let tr: Vec<&Example> = tr.iter().map(|&i| &data.examples[i]).collect();
@@ -327,17 +330,10 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             let m = t.holdout.as_ref().context("a fold holds out no take")?;
             let last = t.epochs.last().copied();
             summary_lines.push(format!("fold {}/{k}: train {:.1}%  held-out {}", index + 1, last.map_or(0.0, |l| l.train_accuracy), metrics_line(m)));
-            for ex in &held {
-                let predicted = train::predict_classes(&t.net, ex)?;
-                pooled.push(motionlake::labels::eval::TakeFrames {
-                    sequence_id: ex.sequence_id.clone(),
-                    reference: ex.targets.iter().map(|&c| (c >= 0).then_some(c as usize)).collect(),
-                    candidate: predicted.into_iter().map(Some).collect(),
-                });
-            }
+            pooled.extend(t.holdout_takes);
             fold_reports.push(json!({ "fold": index, "train_takes": tr.len(), "held_out_takes": held.len(), "train_accuracy": last.map(|l| l.train_accuracy), "held_out": metrics_json(m) }));
         }
-        let all = motionlake::labels::eval::evaluate(&pooled, &classes);
+        let all = evaluate(&pooled, &classes);
         summary_lines.push(format!("{k}-fold, pooled over all takes: {}", metrics_line(&all)));
         if let Some(path) = &args.confusion {
             plot::confusion_canvas(&all.confusion, &classes, &format!("{k}-fold DT-FCN vs {source} ({})", map.name)).write_png(path)?;

@@ -310,10 +310,8 @@ pub fn evaluate_sources(
     map: &LabelMap,
     only: Option<&HashSet<String>>,
 ) -> Result<Report, LabelError> {
-    let reference = &table::resolve(lake, reference)?;
-    let candidate = &table::resolve(lake, candidate)?;
-    let refs = table::read_source(lake, reference)?;
-    let cands = table::read_source(lake, candidate)?;
+    let (reference, refs) = table::read_source_named(lake, reference)?;
+    let (candidate, cands) = table::read_source_named(lake, candidate)?;
     let sequences: BTreeMap<String, usize> = read::sequences(lake)?.into_iter().map(|s| (s.sequence_id, s.frame_count)).collect();
     let wanted = |id: &String| only.is_none_or(|o| o.contains(id));
     let only_in_reference = refs.keys().filter(|k| wanted(k) && !cands.contains_key(*k)).cloned().collect();

@@ -18,6 +18,10 @@ use crate::lake::read::SequenceInfo;
 use crate::lake::tables::named_batch;
 use crate::lake::{Lake, LakeError, TableSchema};
 
+/// The table a model's predicted segments go to (`crate::segments` writes it); it has the label
+/// columns, so any reader here takes its sources.
+pub const SEGMENTS_TABLE: &str = "segments";
+
 /// The table label commands write.
 pub const LABELS_TABLE: &str = "labels";
 
@@ -91,6 +95,15 @@ impl SourceRef {
     /// A source of another table with the same columns.
     pub fn in_table(table: impl Into<String>, source: impl Into<String>) -> SourceRef {
         SourceRef { table: table.into(), source: source.into() }
+    }
+
+    /// The inverse of `Display`: `segments:<model id>` names a model's segments, anything else a
+    /// source of `labels` (whose own names have colons too: `auto:contact-v1`).
+    pub fn parse(spec: &str) -> SourceRef {
+        match spec.strip_prefix(SEGMENTS_TABLE).and_then(|rest| rest.strip_prefix(':')) {
+            Some(model) => SourceRef::in_table(SEGMENTS_TABLE, model),
+            None => SourceRef::labels(spec),
+        }
     }
 }
 
@@ -183,43 +196,41 @@ pub fn list_sources(lake: &Lake, table: &str) -> Result<BTreeMap<String, (usize,
     Ok(takes.into_iter().map(|(s, t)| (s.clone(), (t.len(), segments.get(&s).copied().unwrap_or(0)))).collect())
 }
 
-/// The source `source` names: itself when it exists, else the one source it is a unique prefix
-/// of, or, for `*`, the table's only source.
-pub fn resolve(lake: &Lake, source: &SourceRef) -> Result<SourceRef, LabelError> {
-    let names: std::collections::BTreeSet<String> = read_rows(lake, &source.table)?.into_iter().map(|r| r.source).collect();
-    let wanted = source.source.as_str();
-    if names.contains(wanted) {
-        return Ok(source.clone());
+/// The segments of one source per take, each take's segments sorted by start frame, with the
+/// source's full name.
+///
+/// The name may be a source, a unique prefix of one (model ids are long), or `*` for the table's
+/// only source. Fails with the list of available sources when nothing or several match.
+pub fn read_source_named(lake: &Lake, source: &SourceRef) -> Result<(SourceRef, BTreeMap<String, Vec<Segment>>), LabelError> {
+    let mut by_source: BTreeMap<String, BTreeMap<String, Vec<Segment>>> = BTreeMap::new();
+    for r in read_rows(lake, &source.table)? {
+        by_source.entry(r.source.clone()).or_default().entry(r.sequence_id.clone()).or_default().push(r.segment());
     }
-    let matches: Vec<&String> = names.iter().filter(|k| wanted == "*" || (!wanted.is_empty() && k.starts_with(wanted))).collect();
-    match matches.as_slice() {
-        [one] => Ok(SourceRef { table: source.table.clone(), source: (*one).clone() }),
-        many => Err(LabelError::Invalid(format!(
+    let wanted = source.source.as_str();
+    let matches: Vec<String> = if by_source.contains_key(wanted) {
+        vec![wanted.to_string()]
+    } else {
+        by_source.keys().filter(|k| wanted == "*" || (!wanted.is_empty() && k.starts_with(wanted))).cloned().collect()
+    };
+    let (Some(name), 1) = (matches.first(), matches.len()) else {
+        return Err(LabelError::Invalid(format!(
             "table '{}' has {} label source matching '{}' (sources: {})",
             source.table,
-            if many.is_empty() { "no" } else { "more than one" },
+            if matches.is_empty() { "no" } else { "more than one" },
             source.source,
-            if names.is_empty() { "none".to_string() } else { names.iter().map(String::as_str).collect::<Vec<_>>().join(", ") }
-        ))),
-    }
-}
-
-/// The segments of one source per take, each take's segments sorted by start frame.
-///
-/// The name is resolved as [`resolve`] does (exact, unique prefix, or `*`). Fails with the list
-/// of available sources when nothing matches.
-pub fn read_source(lake: &Lake, source: &SourceRef) -> Result<BTreeMap<String, Vec<Segment>>, LabelError> {
-    let source = resolve(lake, source)?;
-    let mut out: BTreeMap<String, Vec<Segment>> = BTreeMap::new();
-    for r in read_rows(lake, &source.table)? {
-        if r.source == source.source {
-            out.entry(r.sequence_id.clone()).or_default().push(r.segment());
-        }
-    }
+            if by_source.is_empty() { "none".to_string() } else { by_source.keys().map(String::as_str).collect::<Vec<_>>().join(", ") }
+        )));
+    };
+    let mut out = by_source.remove(name).unwrap_or_default();
     for segs in out.values_mut() {
         segs.sort_by_key(|s| (s.start, s.end));
     }
-    Ok(out)
+    Ok((SourceRef::in_table(source.table.clone(), name.clone()), out))
+}
+
+/// [`read_source_named`] without the name.
+pub fn read_source(lake: &Lake, source: &SourceRef) -> Result<BTreeMap<String, Vec<Segment>>, LabelError> {
+    Ok(read_source_named(lake, source)?.1)
 }
 
 /// Converts rows to a `labels` batch checked against the schema.

@@ -14,7 +14,7 @@ use serde::Serialize;
 use super::dtfcn::{Architecture, IGNORE_TARGET};
 use super::train::{self, Example, Holdout, TrainOptions};
 use super::ModelError;
-use crate::labels::eval::{evaluate, Metrics, TakeFrames};
+use crate::labels::eval::{evaluate, Metrics};
 use crate::labels::noise::{corrupt_source, Corruption};
 use crate::labels::table::SourceRef;
 use crate::labels::vocab::LabelMap;
@@ -106,22 +106,9 @@ pub fn run_condition(
         let held: Vec<&Example> = held.iter().map(|&i| &clean_data.examples[i]).collect();
         let (net, reports) = train::train(architecture.clone(), &tr, &[], options, |r| on_epoch(index, r.epoch))?;
         train_accuracy += reports.last().map_or(0.0, |r| r.train_accuracy) / folds as f64;
-        let (mut c, mut n) = (0usize, 0usize);
-        for ex in &held {
-            let predicted = train::predict_classes(&net, ex)?;
-            for (&t, &p) in ex.targets.iter().zip(&predicted) {
-                if t != IGNORE_TARGET {
-                    n += 1;
-                    c += usize::from(t as usize == p);
-                }
-            }
-            pooled.push(TakeFrames {
-                sequence_id: ex.sequence_id.clone(),
-                reference: ex.targets.iter().map(|&t| (t != IGNORE_TARGET).then_some(t as usize)).collect(),
-                candidate: predicted.into_iter().map(Some).collect(),
-            });
-        }
-        fold_accuracy.push(if n == 0 { 0.0 } else { 100.0 * c as f64 / n as f64 });
+        let takes = train::predict_takes(&net, &held)?;
+        fold_accuracy.push(train::frame_accuracy(&takes));
+        pooled.extend(takes);
     }
     Ok(ConditionResult {
         condition,

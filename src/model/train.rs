@@ -287,9 +287,9 @@ pub fn predict_classes(net: &DtFcn, ex: &Example) -> Result<Vec<usize>, ModelErr
     Ok((0..ex.frames).map(|t| (0..c).fold(0, |b, k| if p[k * ex.frames + t] > p[b * ex.frames + t] { k } else { b })).collect())
 }
 
-/// Segmentation metrics of `net` on `examples` (reference = their targets).
-pub fn evaluate_examples(net: &DtFcn, examples: &[&Example], classes: &[String]) -> Result<Metrics, ModelError> {
-    let takes: Vec<TakeFrames> = examples
+/// Predicted (candidate) against target (reference) classes of every example, in order.
+pub fn predict_takes(net: &DtFcn, examples: &[&Example]) -> Result<Vec<TakeFrames>, ModelError> {
+    examples
         .par_iter()
         .map(|ex| {
             let predicted = predict_classes(net, ex)?;
@@ -299,28 +299,30 @@ pub fn evaluate_examples(net: &DtFcn, examples: &[&Example], classes: &[String])
                 candidate: predicted.into_iter().map(Some).collect(),
             })
         })
-        .collect::<Result<_, ModelError>>()?;
-    Ok(evaluate(&takes, classes))
+        .collect()
 }
 
-/// Frame accuracy (%) of `net` on `examples`.
-fn accuracy(net: &DtFcn, examples: &[&Example]) -> Result<f64, ModelError> {
-    let counts: Vec<(usize, usize)> = examples
-        .par_iter()
-        .map(|ex| {
-            let p = predict_classes(net, ex)?;
-            let mut n = (0, 0);
-            for (&t, &c) in ex.targets.iter().zip(&p) {
-                if t != IGNORE_TARGET {
-                    n.0 += usize::from(t as usize == c);
-                    n.1 += 1;
-                }
+/// Segmentation metrics of `net` on `examples` (reference = their targets).
+pub fn evaluate_examples(net: &DtFcn, examples: &[&Example], classes: &[String]) -> Result<Metrics, ModelError> {
+    Ok(evaluate(&predict_takes(net, examples)?, classes))
+}
+
+/// Frame accuracy (%) over takes' scored frames; 0 without any.
+pub fn frame_accuracy(takes: &[TakeFrames]) -> f64 {
+    let (mut correct, mut scored) = (0usize, 0usize);
+    for t in takes {
+        for (r, c) in t.reference.iter().zip(&t.candidate) {
+            if let Some(r) = r {
+                scored += 1;
+                correct += usize::from(Some(*r) == *c);
             }
-            Ok(n)
-        })
-        .collect::<Result<_, ModelError>>()?;
-    let (c, n) = counts.iter().fold((0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
-    Ok(if n == 0 { 0.0 } else { 100.0 * c as f64 / n as f64 })
+        }
+    }
+    if scored == 0 {
+        0.0
+    } else {
+        100.0 * correct as f64 / scored as f64
+    }
 }
 
 /// Trains a fresh network on `train`, reporting every epoch to `on_epoch`.
@@ -371,7 +373,7 @@ pub fn train(
             epoch,
             loss: stats.loss_sum / stats.scored.max(1) as f64,
             train_accuracy: 100.0 * stats.correct as f64 / stats.scored.max(1) as f64,
-            holdout_accuracy: if evaluate_now { Some(accuracy(&net, holdout)?) } else { None },
+            holdout_accuracy: if evaluate_now { Some(frame_accuracy(&predict_takes(&net, holdout)?)) } else { None },
             seconds: started.elapsed().as_secs_f64(),
         };
         on_epoch(&report);

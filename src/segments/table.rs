@@ -17,7 +17,7 @@ use crate::lake::tables::named_batch;
 use crate::lake::{Lake, LakeError, PartWriter, Snapshot, TableSchema};
 
 /// Table of predicted segments.
-pub const SEGMENTS: &str = "segments";
+pub const SEGMENTS: &str = crate::labels::table::SEGMENTS_TABLE;
 /// Table of per-frame predictions.
 pub const FRAME_PREDICTIONS: &str = "frame_predictions";
 const TABLES: [&str; 2] = [SEGMENTS, FRAME_PREDICTIONS];
