@@ -18,6 +18,9 @@ PY_PACKAGES := pyarrow==26.0.1 duckdb==2.0.1
 ORT_VERSION := 1.31.1
 ONNX_PACKAGES := onnxruntime==$(ORT_VERSION) onnx==1.23.2
 ORT_STAMP := $(VENV)/.onnxruntime-$(ORT_VERSION)
+# scipy for the graph export's test: Morphable Graphs evaluates its splines with scipy's splev.
+SCIPY_PACKAGES := scipy==1.17.1
+SCIPY_STAMP := $(VENV)/.scipy-1.17.1
 # Found by the shell when a recipe line runs, i.e. after setup installed the wheel (make's own
 # wildcard would be expanded before that). A caller's ORT_DYLIB_PATH wins.
 ORT_LIB = $$(ls $(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) 2>/dev/null | head -n 1)
@@ -25,7 +28,7 @@ ORT_ENV = ORT_DYLIB_PATH="$${ORT_DYLIB_PATH:-$(ORT_LIB)}"
 
 .PHONY: run test setup build bench clean-lake
 
-setup: $(VENV)/.ready $(ORT_STAMP)
+setup: $(VENV)/.ready $(ORT_STAMP) $(SCIPY_STAMP)
 
 $(VENV)/.ready:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (https://rustup.rs) first" >&2; exit 2; }
@@ -39,6 +42,10 @@ $(ORT_STAMP): $(VENV)/.ready
 	@test -n "$(ORT_LIB)" || { echo "onnxruntime $(ORT_VERSION) installed but libonnxruntime.so.$(ORT_VERSION) is not in $(VENV)" >&2; exit 2; }
 	touch $@
 
+$(SCIPY_STAMP): $(VENV)/.ready
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(SCIPY_PACKAGES)
+	touch $@
+
 build:
 	$(CARGO) build --release --locked
 
@@ -49,12 +56,16 @@ run: setup build
 	$(BIN) labels auto --lake $(LAKE)
 	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 --labels auto:contact-v1 --labels 'segments:*' -o out/16_27.png
 	$(BIN) eval --lake $(LAKE) --reference auto:contact-v1 --candidate-table segments --candidate '*' --confusion out/confusion.png | head -n 8
+	$(BIN) graph --lake $(LAKE) --min-frames 10 -q -o out/graph
 	@echo
 	@echo "The lake is in $(LAKE)/: sequences, skeletons, frames, motion_images, joint_maps, labels,"
 	@echo "segments and frame_predictions (the sample DT-FCN's output, $(SAMPLE_MODEL))."
 	@echo "out/16_27.png: a CMU walk with a 90° turn, its auto-labels and the model's segments under it;"
 	@echo "out/confusion.png: the model against the auto-labels (these are its own training takes; held out"
-	@echo "by take it scores 62 % frame accuracy, see docs/model.md). Try:"
+	@echo "by take it scores 62 % frame accuracy, see docs/model.md)."
+	@echo "out/graph/: the motion graph of the model's segments (graph.svg, graph.json, segments.csv), the"
+	@echo "cut clips (mg/) and a DFKI Morphable Graphs package (motion_graph.zip); tables graph_nodes,"
+	@echo "graph_edges and graph_clips are in the lake. Try:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
 test: setup

@@ -2,6 +2,7 @@
 
 mod eval;
 mod experiment;
+mod graph;
 mod index;
 mod labels;
 mod ranges;
@@ -27,7 +28,7 @@ pub const EXIT_FATAL: u8 = 2;
 /// segmentation network, and segments every take into motion primitives through ONNX Runtime
 /// (tables frame_predictions and segments).
 ///
-/// A typical night: index → labels auto → train (once) → segment (or index --model).
+/// A typical night: index → labels auto → train (once) → segment (or index --model) → graph.
 #[derive(Debug, Parser)]
 #[command(name = "motionlake", version, about, long_about, propagate_version = true, max_term_width = 100)]
 pub struct Cli {
@@ -57,6 +58,8 @@ pub enum Command {
     Segment(segment::SegmentArgs),
     #[allow(missing_docs)]
     Experiment(experiment::ExperimentArgs),
+    #[allow(missing_docs)]
+    Graph(graph::GraphArgs),
 }
 
 /// Runs one parsed command line.
@@ -70,5 +73,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Train(args) => train::run(args),
         Command::Segment(args) => segment::run(args),
         Command::Experiment(args) => experiment::run(args),
+        Command::Graph(args) => graph::run(args),
     }
 }

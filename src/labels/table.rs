@@ -196,15 +196,15 @@ pub fn list_sources(lake: &Lake, table: &str) -> Result<BTreeMap<String, (usize,
     Ok(takes.into_iter().map(|(s, t)| (s.clone(), (t.len(), segments.get(&s).copied().unwrap_or(0)))).collect())
 }
 
-/// The segments of one source per take, each take's segments sorted by start frame, with the
-/// source's full name.
+/// The rows of one source per take, each take's rows sorted by start frame, with the source's
+/// full name.
 ///
 /// The name may be a source, a unique prefix of one (model ids are long), or `*` for the table's
 /// only source. Fails with the list of available sources when nothing or several match.
-pub fn read_source_named(lake: &Lake, source: &SourceRef) -> Result<(SourceRef, BTreeMap<String, Vec<Segment>>), LabelError> {
-    let mut by_source: BTreeMap<String, BTreeMap<String, Vec<Segment>>> = BTreeMap::new();
+pub fn read_source_rows(lake: &Lake, source: &SourceRef) -> Result<(SourceRef, BTreeMap<String, Vec<LabelRow>>), LabelError> {
+    let mut by_source: BTreeMap<String, BTreeMap<String, Vec<LabelRow>>> = BTreeMap::new();
     for r in read_rows(lake, &source.table)? {
-        by_source.entry(r.source.clone()).or_default().entry(r.sequence_id.clone()).or_default().push(r.segment());
+        by_source.entry(r.source.clone()).or_default().entry(r.sequence_id.clone()).or_default().push(r);
     }
     let wanted = source.source.as_str();
     let matches: Vec<String> = if by_source.contains_key(wanted) {
@@ -222,10 +222,17 @@ pub fn read_source_named(lake: &Lake, source: &SourceRef) -> Result<(SourceRef, 
         )));
     };
     let mut out = by_source.remove(name).unwrap_or_default();
-    for segs in out.values_mut() {
-        segs.sort_by_key(|s| (s.start, s.end));
+    for rows in out.values_mut() {
+        rows.sort_by_key(|r| (r.start_frame, r.end_frame));
     }
     Ok((SourceRef::in_table(source.table.clone(), name.clone()), out))
+}
+
+/// The segments of one source per take, each take's segments sorted by start frame, with the
+/// source's full name (see [`read_source_rows`] for how the name is matched).
+pub fn read_source_named(lake: &Lake, source: &SourceRef) -> Result<(SourceRef, BTreeMap<String, Vec<Segment>>), LabelError> {
+    let (name, rows) = read_source_rows(lake, source)?;
+    Ok((name, rows.into_iter().map(|(id, rows)| (id, rows.iter().map(LabelRow::segment).collect())).collect()))
 }
 
 /// [`read_source_named`] without the name.

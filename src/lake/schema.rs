@@ -18,6 +18,9 @@ pub const SCHEMA_FILES: &[(&str, &str)] = &[
     ("labels", include_str!("../../schemas/labels.toml")),
     ("segments", include_str!("../../schemas/segments.toml")),
     ("frame_predictions", include_str!("../../schemas/frame_predictions.toml")),
+    ("graph_nodes", include_str!("../../schemas/graph_nodes.toml")),
+    ("graph_edges", include_str!("../../schemas/graph_edges.toml")),
+    ("graph_clips", include_str!("../../schemas/graph_clips.toml")),
 ];
 
 /// One table as described by its schema file.
