@@ -211,7 +211,7 @@ fn sample_takes_export_clips_that_reindex_to_the_source_positions_and_a_valid_pa
     // Stage A: every clip written re-indexes to exactly the frames it was cut from.
     let clip_lake_dir = tmp.path().join("clips");
     let mg = out.join("mg");
-    index::run(&[mg.clone()], &clip_lake_dir, &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
+    index::run(std::slice::from_ref(&mg), &clip_lake_dir, &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
     let clip_lake = Lake::open(&clip_lake_dir).unwrap();
     let clip_infos = read::sequences(&clip_lake).unwrap();
     assert_eq!(clip_infos.len(), summary.clips_written - summary.clips_unsectioned);
@@ -406,7 +406,7 @@ fn a_missing_source_file_is_a_problem_row_not_a_failure() {
         fs::copy(common::sample_data().join("cmu").join(f), src.join(f)).unwrap();
     }
     let lake_dir = tmp.path().join("lake");
-    index::run(&[src.clone()], &lake_dir, &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
+    index::run(std::slice::from_ref(&src), &lake_dir, &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
     let lake = Lake::open(&lake_dir).unwrap();
     contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
     fs::write(src.join("16_34.bvh"), "changed").unwrap();

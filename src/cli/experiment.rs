@@ -5,7 +5,6 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use motionlake::labels::contact;
 use motionlake::labels::noise::Corruption;
 use motionlake::labels::table::SourceRef;
@@ -117,17 +116,8 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(!conditions.is_empty(), "no condition to run: drop --no-clean or give --random / --boundary-noise / --mask-boundaries");
     let architecture = Architecture { width: args.width, ..Architecture::thesis(3, map.classes.len()) };
     let options = TrainOptions { epochs: args.epochs, batch: args.batch, seed: args.seed, ..TrainOptions::default() };
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new((conditions.len() * args.folds * args.epochs) as u64);
-        b.set_style(
-            ProgressStyle::with_template("experiment [{bar:30}] {pos}/{len} epochs {elapsed_precise} (eta {eta}) {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        b
-    };
+    let epochs = (conditions.len() * args.folds * args.epochs) as u64;
+    let bar = super::progress_bar(args.quiet, epochs, "experiment [{bar:30}] {pos}/{len} epochs {elapsed_precise} (eta {eta}) {msg}");
     let mut results = Vec::new();
     for condition in &conditions {
         let name = condition.name();

@@ -5,7 +5,6 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use motionlake::exports::graph::GraphOptions;
 use motionlake::exports::node_map::NodeMap;
 use motionlake::exports::{self, ExportOptions, ExportSummary};
@@ -127,17 +126,7 @@ pub fn run(args: GraphArgs) -> anyhow::Result<ExitCode> {
         morphable: !args.no_clips,
         skeleton: args.skeleton.clone(),
     };
-    let bar = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(0);
-        b.set_style(
-            ProgressStyle::with_template("graph [{bar:30}] {human_pos}/{human_len} files {elapsed_precise} (eta {eta})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = super::progress_bar(args.quiet, 0, "graph [{bar:30}] {human_pos}/{human_len} files {elapsed_precise} (eta {eta})");
     let summary = exports::export(&lake, &options, &args.output, &bar)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -162,8 +151,15 @@ fn print_summary(s: &ExportSummary) {
             println!("  left out of the package: {node} ({why})");
         }
         println!("  skeleton {} (one package, one skeleton)", s.skeleton);
-        for (id, clips, example) in &s.other_skeletons {
-            println!("  not in it: {clips} clips of skeleton {id} (e.g. {example}): export them with --skeleton {}", id.chars().take(8).collect::<String>());
+        let mut others: Vec<&(String, usize, String)> = s.other_skeletons.iter().collect();
+        others.sort_by(|a, b| b.1.cmp(&a.1).then(a.0.cmp(&b.0)));
+        for (id, clips, example) in others.iter().take(3) {
+            let short: String = id.chars().take(8).collect();
+            println!("  not in it: {clips} clip{} of skeleton {short} (e.g. {example}); --skeleton {short} exports those", if *clips == 1 { "" } else { "s" });
+        }
+        if others.len() > 3 {
+            let rest: usize = others[3..].iter().map(|o| o.1).sum();
+            println!("  not in it: {rest} clips of {} more skeletons (--json lists them)", others.len() - 3);
         }
         if s.clips_unsectioned > 0 {
             println!("  {} clips whose foot contacts differ from the rest of their primitive's are in mg-unsectioned/", s.clips_unsectioned);

@@ -62,6 +62,16 @@ pub enum Command {
     Graph(graph::GraphArgs),
 }
 
+/// A progress bar with `template` (hidden with `quiet`), for the long stages.
+pub fn progress_bar(quiet: bool, length: u64, template: &str) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(length);
+    bar.set_style(indicatif::ProgressStyle::with_template(template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
+    bar
+}
+
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {

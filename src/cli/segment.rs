@@ -5,7 +5,6 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use motionlake::lake::Lake;
 use motionlake::model::runtime::SegmentModel;
 use motionlake::segments::{self, SegmentOptions, SegmentSummary};
@@ -92,17 +91,7 @@ pub fn load_model(model_path: &std::path::Path, runtime: &RuntimeArgs) -> anyhow
 
 /// Segments the lake with a loaded model; shared by `segment` and `index --model`.
 pub fn segment(lake: &Lake, model: &SegmentModel, runtime: &RuntimeArgs, options: &SegmentOptions, quiet: bool) -> anyhow::Result<SegmentSummary> {
-    let bar = if quiet {
-        ProgressBar::hidden()
-    } else {
-        let b = ProgressBar::new(0);
-        b.set_style(
-            ProgressStyle::with_template("segment [{bar:30}] {human_pos}/{human_len} frames {per_sec} {elapsed_precise} (eta {eta})")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> "),
-        );
-        b
-    };
+    let bar = super::progress_bar(quiet, 0, "segment [{bar:30}] {human_pos}/{human_len} frames {per_sec} {elapsed_precise} (eta {eta})");
     let pool = rayon::ThreadPoolBuilder::new().num_threads(runtime.jobs).build().context("starting worker threads")?;
     let summary = pool.install(|| segments::segment_lake(lake, model, options, &bar))?;
     bar.finish_and_clear();

@@ -279,23 +279,12 @@ fn decompose(q: DQuat, decomposition: Decomposition) -> [f64; 3] {
     }
 }
 
-/// Writes `v` with shortest round-trip digits, `-0` as `0`; tiny and huge magnitudes in
-/// exponent form (`5.1072e-6`), which is never longer there and which the decoder reads.
-fn write_f32(out: &mut String, v: f32) {
-    let a = v.abs();
-    if v == 0.0 {
-        out.push('0');
-    } else if !(1e-4..1e16).contains(&a) {
-        let _ = write!(out, "{v:e}");
-    } else {
-        let _ = write!(out, "{v}");
-    }
-}
-
-/// The f64 twin of [`write_f32`].
-fn write_f64(out: &mut String, v: f64) {
-    let a = v.abs();
-    if v == 0.0 {
+/// Writes `v` with shortest round-trip digits (of its own type, so an f32 reads back as the
+/// same f32), `-0` as `0`; tiny and huge magnitudes in exponent form (`5.1072e-6`), which is
+/// never longer there and which the decoder reads.
+fn write_number<T: Copy + Into<f64> + std::fmt::Display + std::fmt::LowerExp>(out: &mut String, v: T) {
+    let a = v.into().abs();
+    if a == 0.0 {
         out.push('0');
     } else if !(1e-4..1e16).contains(&a) {
         let _ = write!(out, "{v:e}");
@@ -585,7 +574,7 @@ fn write_offset(out: &mut String, offset: [f64; 3], depth: usize) {
     out.push_str("OFFSET");
     for v in offset {
         out.push(' ');
-        write_f64(out, v);
+        write_number(out, v);
     }
     out.push('\n');
 }
@@ -636,7 +625,7 @@ pub fn write_bvh(skeleton: &Skeleton, motion: &Motion, range: Range<usize>) -> R
     out.push_str("MOTION\n");
     let _ = writeln!(out, "Frames: {frames}");
     out.push_str("Frame Time: ");
-    write_f64(&mut out, 1.0 / motion.fps);
+    write_number(&mut out, 1.0 / motion.fps);
     out.push('\n');
     let n = motion.joint_count;
     for frame in range {
@@ -678,7 +667,7 @@ pub fn write_bvh(skeleton: &Skeleton, motion: &Motion, range: Range<usize>) -> R
                 }
                 first = false;
                 match *value {
-                    Value::Position(axis) => write_f32(&mut out, t[axis]),
+                    Value::Position(axis) => write_number(&mut out, t[axis]),
                     Value::Angle(k) => write_angle(&mut out, angles[k].to_degrees()),
                     Value::Zero => out.push('0'),
                 }
@@ -862,20 +851,20 @@ mod tests {
         assert_eq!(s, "12.5 0 0 0 90 -179.999999 1.234568 ");
         let mut s = String::new();
         for v in [-0.0, 1.5, -5.1072e-6, 0.00012345, 1e20, 123.456] {
-            write_f32(&mut s, v);
+            write_number(&mut s, v);
             s.push(' ');
         }
         assert_eq!(s, "0 1.5 -5.1072e-6 0.00012345 1e20 123.456 ");
         let mut s = String::new();
         for v in [-0.0, -2.1649348186097164e-17, 0.0019504808587953448] {
-            write_f64(&mut s, v);
+            write_number(&mut s, v);
             s.push(' ');
         }
         assert_eq!(s, "0 -2.1649348186097164e-17 0.0019504808587953448 ");
         // The decoder reads every spelling back to the same f32.
         for v in [-5.1072e-6f32, 1e20, 3.4e38, 1e-38, 0.1, 7.0] {
             let mut s = String::new();
-            write_f32(&mut s, v);
+            write_number(&mut s, v);
             assert_eq!(s.parse::<f32>().ok(), Some(v), "{s}");
         }
     }

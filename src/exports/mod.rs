@@ -301,6 +301,9 @@ fn representative_order<'a>(clips: &[&'a graph::Clip]) -> Vec<&'a graph::Clip> {
     order
 }
 
+/// One section of a clip: its label and `[first, last]` frame.
+type Section = (String, [usize; 2]);
+
 /// How many representative candidates per node are fitted while streaming (so a take that
 /// fails to load still leaves the node a model).
 const CANDIDATES: usize = 3;
@@ -400,7 +403,7 @@ fn write_staged(
     }
 
     struct Streamed {
-        sections: Vec<(String, String, Vec<(String, [usize; 2])>)>,
+        sections: Vec<(String, String, Vec<Section>)>,
         models: Vec<(usize, NodeModel)>,
         skeleton: Option<serde_json::Value>,
         written: usize,
@@ -458,7 +461,7 @@ fn write_staged(
 
     let mut skeleton = None;
     let mut best: BTreeMap<String, (usize, NodeModel)> = BTreeMap::new();
-    let mut sections: BTreeMap<String, Vec<(String, Vec<(String, [usize; 2])>)>> = BTreeMap::new();
+    let mut sections: BTreeMap<String, Vec<(String, Vec<Section>)>> = BTreeMap::new();
     for r in results {
         match r {
             Ok(s) => {
@@ -481,7 +484,7 @@ fn write_staged(
     // Morphable Graphs' builder needs the same sections on every clip of a primitive. Where most
     // clips (SECTION_QUORUM) agree, the others move to mg-unsectioned/ rather than spoil the folder.
     for (node, clips) in &sections {
-        let labels = |s: &Vec<(String, [usize; 2])>| s.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>();
+        let labels = |s: &Vec<Section>| s.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>();
         let mut votes: BTreeMap<Vec<String>, usize> = BTreeMap::new();
         for (_, s) in clips {
             *votes.entry(labels(s)).or_default() += 1;

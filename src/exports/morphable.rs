@@ -365,10 +365,10 @@ fn check_skeleton(node: &Value, path: &str, names: &mut BTreeSet<String>, proble
             problems.push(format!("skeleton.json: node {path} has no '{key}'"));
         }
     }
-    if node["rotation"].as_array().map_or(true, |r| r.len() != 4) {
+    if node["rotation"].as_array().is_none_or(|r| r.len() != 4) {
         problems.push(format!("skeleton.json: node {path}: 'rotation' is not 4 numbers (w x y z)"));
     }
-    if node["offset"].as_array().map_or(true, |r| r.len() != 3) {
+    if node["offset"].as_array().is_none_or(|r| r.len() != 3) {
         problems.push(format!("skeleton.json: node {path}: 'offset' is not 3 numbers"));
     }
     let name = node["name"].as_str().unwrap_or("?").to_string();
@@ -453,7 +453,7 @@ pub fn validate(path: &Path) -> Result<Vec<String>, ExportError> {
         if let Some(j) = model_joints.iter().find(|j| !joints.is_empty() && !joints.contains(*j)) {
             problems.push(format!("{name}: animated joint '{j}' is not in skeleton.json"));
         }
-        if coeffs.iter().any(|row| row.as_array().map_or(true, |r| r.len() != width || r.iter().any(|v| !v.is_number()))) {
+        if coeffs.iter().any(|row| row.as_array().is_none_or(|r| r.len() != width || r.iter().any(|v| !v.is_number()))) {
             problems.push(format!("{name}: every spatial_coeffs row must be {width} numbers (3 + 4 per animated joint)"));
         }
         let k: Vec<f64> = knots.iter().filter_map(Value::as_f64).collect();
