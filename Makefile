@@ -11,7 +11,8 @@ SETUP_DIR ?= $(or $(MOTIONLAKE_SETUP_DIR),$(CURDIR)/.setup)
 VENV := $(SETUP_DIR)/venv
 TARGET_DIR := $(or $(CARGO_TARGET_DIR),$(CURDIR)/target)
 BIN := $(TARGET_DIR)/release/motionlake
-LAKE ?= out/lake
+# The lake of pipelines/sample.toml, which `make run` runs.
+LAKE := out/lake
 PY_PACKAGES := pyarrow==26.0.1 duckdb==2.0.1
 # ONNX Runtime for inference (its wheel ships the shared library that `ort` loads at run time) and
 # onnx for the exporter's checker test. ort 2.0.0-rc.15 with api-31 needs ONNX Runtime >= 1.31.
@@ -52,11 +53,9 @@ build:
 SAMPLE_MODEL := sample_data/models/dtfcn-sample.onnx
 
 run: setup build
-	$(ORT_ENV) $(BIN) index sample_data --lake $(LAKE) --model $(SAMPLE_MODEL)
-	$(BIN) labels auto --lake $(LAKE)
+	$(ORT_ENV) $(BIN) run pipelines/sample.toml
 	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 --labels auto:contact-v1 --labels 'segments:*' -o out/16_27.png
 	$(BIN) eval --lake $(LAKE) --reference auto:contact-v1 --candidate-table segments --candidate '*' --confusion out/confusion.png | head -n 8
-	$(BIN) graph --lake $(LAKE) --min-frames 10 -q -o out/graph
 	@echo
 	@echo "The lake is in $(LAKE)/: sequences, skeletons, frames, motion_images, joint_maps, labels,"
 	@echo "segments and frame_predictions (the sample DT-FCN's output, $(SAMPLE_MODEL))."

@@ -80,6 +80,10 @@ pub struct IndexArgs {
     #[arg(long, value_name = "N", default_value_t = Limits::default().max_channels, help_heading = "Limits")]
     pub max_channels: u64,
 
+    /// Most values in one take: frames × channels, and frames × joints.
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_values, help_heading = "Limits")]
+    pub max_values: u64,
+
     /// Skip the feature stage: no canonical joint mapping, no motion_images or joint_maps rows.
     #[arg(long, help_heading = "Motion images")]
     pub no_images: bool,
@@ -119,7 +123,8 @@ pub struct IndexArgs {
 }
 
 /// `--local-frame` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum FrameArg {
     /// Root transform zeroed, in the root joint's own axes.
     Root,
@@ -130,7 +135,8 @@ pub enum FrameArg {
 }
 
 /// `--scaling` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum ScalingArg {
     /// Per take and axis, min..max → 0..255.
     PerTake,
@@ -179,7 +185,7 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         max_frames: args.max_frames,
         max_joints: args.max_joints,
         max_channels: args.max_channels,
-        ..Limits::default()
+        max_values: args.max_values,
     };
     let features = feature_config(&args)?;
     let options = IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features };

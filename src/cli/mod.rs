@@ -7,6 +7,7 @@ mod index;
 mod labels;
 mod ranges;
 mod render;
+mod run;
 mod segment;
 mod train;
 
@@ -28,7 +29,8 @@ pub const EXIT_FATAL: u8 = 2;
 /// segmentation network, and segments every take into motion primitives through ONNX Runtime
 /// (tables frame_predictions and segments).
 ///
-/// A typical night: index → labels auto → train (once) → segment (or index --model) → graph.
+/// A typical night: index → labels auto → train (once) → segment (or index --model) → graph;
+/// `motionlake run pipelines/nightly.toml` runs the whole chain from one file.
 #[derive(Debug, Parser)]
 #[command(name = "motionlake", version, about, long_about, propagate_version = true, max_term_width = 100)]
 pub struct Cli {
@@ -60,6 +62,8 @@ pub enum Command {
     Experiment(experiment::ExperimentArgs),
     #[allow(missing_docs)]
     Graph(graph::GraphArgs),
+    #[allow(missing_docs)]
+    Run(run::RunArgs),
 }
 
 /// A progress bar with `template` (hidden with `quiet`), for the long stages.
@@ -84,5 +88,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Segment(args) => segment::run(args),
         Command::Experiment(args) => experiment::run(args),
         Command::Graph(args) => graph::run(args),
+        Command::Run(args) => run::run(args),
     }
 }

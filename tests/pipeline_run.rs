@@ -1,0 +1,93 @@
+//! `motionlake run`: a pipeline file runs its stages in order, and bad files fail clearly before
+//! anything runs.
+
+mod common;
+
+use std::fs;
+use std::path::Path;
+use std::process::Command;
+
+use motionlake::lake::Lake;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_motionlake"))
+}
+
+fn toml_path(p: &Path) -> String {
+    p.display().to_string().replace('\\', "/")
+}
+
+#[test]
+fn a_pipeline_runs_index_labels_segment_and_graph() {
+    let Some(ort) = common::ort_lib_or_skip() else { return };
+    let tmp = tempfile::tempdir().unwrap();
+    let (lake, out) = (tmp.path().join("lake"), tmp.path().join("graph"));
+    let model = common::sample_data().join("models/dtfcn-sample.onnx");
+    let pipeline = tmp.path().join("p.toml");
+    fs::write(
+        &pipeline,
+        format!(
+            "lake = \"{}\"\n[index]\nroots = [\"{}\"]\n[labels]\n[segment]\nmodel = \"{}\"\n[graph]\noutput = \"{}\"\nmin_frames = 10\n",
+            toml_path(&lake),
+            toml_path(&common::sample_data().join("cmu")),
+            toml_path(&model),
+            toml_path(&out)
+        ),
+    )
+    .unwrap();
+    let run = bin().arg("run").arg(&pipeline).args(["--quiet", "--ort-lib"]).arg(&ort).output().unwrap();
+    assert_eq!(run.status.code(), Some(0), "{}", String::from_utf8_lossy(&run.stderr));
+    let text = String::from_utf8_lossy(&run.stdout);
+    assert!(text.contains("indexed 6 files") && text.contains("labels auto:contact-v1") && text.contains("graph of segments:"), "{text}");
+    let lake = Lake::open(&lake).unwrap();
+    for table in ["sequences", "labels", "segments", "graph_nodes", "graph_edges", "graph_clips"] {
+        assert!(common::rows(&lake.read_table(table).unwrap()) > 0, "{table} is empty");
+    }
+    assert!(out.join("motion_graph.zip").is_file());
+}
+
+#[test]
+fn bad_pipeline_files_fail_before_anything_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let lake = tmp.path().join("lake");
+    let write = |name: &str, body: &str| {
+        let p = tmp.path().join(name);
+        fs::write(&p, body).unwrap();
+        p
+    };
+    let roots = toml_path(&common::sample_data().join("cmu"));
+    let cases = [
+        (write("key.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\nrootz = 1\n", toml_path(&lake))), "line 4"),
+        (write("stage.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[report]\n", toml_path(&lake))), "unknown field `report`"),
+        (write("type.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\nimage_height = \"tall\"\n", toml_path(&lake))), "invalid type"),
+        (write("frame.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\nlocal_frame = \"world\"\n", toml_path(&lake))), "unknown variant `world`"),
+        (write("missing.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}/nope\"]\n", toml_path(&lake))), "does not exist"),
+        (write("model.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[segment]\nmodel = \"none.onnx\"\n", toml_path(&lake))), "[segment] model"),
+    ];
+    for (file, needle) in cases {
+        let out = bin().arg("run").arg(&file).output().unwrap();
+        assert_eq!(out.status.code(), Some(2), "{}", file.display());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(needle), "{}: expected '{needle}' in {err}", file.display());
+    }
+    assert!(!lake.exists(), "a bad pipeline must not write anything");
+
+    // --check runs nothing either.
+    let good = write("good.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[labels]\n", toml_path(&lake)));
+    let check = bin().arg("run").arg(&good).arg("--check").output().unwrap();
+    assert_eq!(check.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&check.stdout).contains("index → labels"));
+    assert!(!lake.exists());
+}
+
+#[test]
+fn the_shipped_pipelines_parse() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("pipelines");
+    // sample.toml's paths are relative to the project root.
+    let sample = bin().current_dir(env!("CARGO_MANIFEST_DIR")).args(["run", "pipelines/sample.toml", "--check"]).output().unwrap();
+    assert_eq!(sample.status.code(), Some(0), "{}", String::from_utf8_lossy(&sample.stderr));
+    // nightly.toml names paths of a production machine: it parses, and only they are missing.
+    let nightly = bin().arg("run").arg(dir.join("nightly.toml")).arg("--check").output().unwrap();
+    let err = String::from_utf8_lossy(&nightly.stderr);
+    assert!(err.contains("does not exist") && !err.contains("TOML parse error"), "{err}");
+}
