@@ -151,17 +151,25 @@ struct Counts {
 /// A new run id: UTC time to the second plus the process id, sortable and unique per machine.
 pub fn new_run_id() -> String {
     let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    let secs = now.as_secs() as i64;
+    format!("{}-{}-{:03}", utc_compact(now.as_secs() as i64), std::process::id(), now.subsec_millis())
+}
+
+fn utc_parts(secs: i64) -> (i64, u32, u32, i64, i64, i64) {
     let (y, m, d) = civil_from_days(secs.div_euclid(86_400));
     let t = secs.rem_euclid(86_400);
-    format!(
-        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z-{}-{:03}",
-        t / 3600,
-        t / 60 % 60,
-        t % 60,
-        std::process::id(),
-        now.subsec_millis()
-    )
+    (y, m, d, t / 3600, t / 60 % 60, t % 60)
+}
+
+fn utc_compact(secs: i64) -> String {
+    let (y, m, d, h, min, s) = utc_parts(secs);
+    format!("{y:04}{m:02}{d:02}T{h:02}{min:02}{s:02}Z")
+}
+
+/// A time as RFC 3339 UTC to the millisecond, e.g. `2026-12-12T14:49:48.123Z`.
+pub fn utc_timestamp(t: std::time::SystemTime) -> String {
+    let since = t.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
+    let (y, m, d, h, min, s) = utc_parts(since.as_secs() as i64);
+    format!("{y:04}-{m:02}-{d:02}T{h:02}:{min:02}:{s:02}.{:03}Z", since.subsec_millis())
 }
 
 /// Days since 1970-01-01 to (year, month, day), proleptic Gregorian (Howard Hinnant's algorithm).

@@ -44,6 +44,33 @@ fn a_pipeline_runs_index_labels_segment_and_graph() {
         assert!(common::rows(&lake.read_table(table).unwrap()) > 0, "{table} is empty");
     }
     assert!(out.join("motion_graph.zip").is_file());
+
+    // The run is recorded; a failing run is recorded too, with the stage that failed.
+    let runs = lake.read_table("runs").unwrap();
+    assert_eq!(common::rows(&runs), 1);
+    assert_eq!(common::strings(&runs, "status"), [Some("ok".to_string())]);
+    assert_eq!(common::strings(&runs, "stages"), [Some("index,labels,segment,graph".to_string())]);
+    assert_eq!(common::strings(&runs, "model_id")[0].as_deref().map(str::len), Some(16));
+    let failing = tmp.path().join("f.toml");
+    fs::write(
+        &failing,
+        format!("lake = \"{}\"\n[index]\nroots = [\"{}\"]\n[graph]\noutput = \"{}\"\nsource = \"import:nothing\"\n", toml_path(lake.root()), toml_path(&common::sample_data().join("cmu")), toml_path(&out)),
+    )
+    .unwrap();
+    let failed = bin().arg("run").arg(&failing).arg("--quiet").output().unwrap();
+    assert_eq!(failed.status.code(), Some(2));
+    let runs = lake.read_table("runs").unwrap();
+    assert_eq!(common::rows(&runs), 2);
+    let mut rows: Vec<(Option<String>, Option<String>, Option<String>)> = common::strings(&runs, "run_id")
+        .into_iter()
+        .zip(common::strings(&runs, "status"))
+        .zip(common::strings(&runs, "error"))
+        .map(|((a, b), c)| (a, b, c))
+        .collect();
+    rows.sort();
+    assert_eq!(rows[1].1.as_deref(), Some("failed"));
+    assert!(rows[1].2.as_deref().is_some_and(|e| e.starts_with("graph: ") && e.contains("import:nothing")), "{:?}", rows[1].2);
+    assert!(out.join("motion_graph.zip").is_file(), "the failed export left the previous one in place");
 }
 
 #[test]

@@ -109,24 +109,34 @@ pub fn source_ref(spec: &str) -> SourceRef {
     }
 }
 
-/// Runs `motionlake graph`.
-pub fn run(args: GraphArgs) -> anyhow::Result<ExitCode> {
+/// The library options a `graph` command line (or a pipeline's `[graph]`) means.
+pub fn export_options(args: &GraphArgs) -> anyhow::Result<ExportOptions> {
     if let Some(x) = args.min_confidence {
         anyhow::ensure!((0.0..=1.0).contains(&x), "--min-confidence must be between 0 and 1, not {x}");
     }
-    let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
     let node_map = match &args.node_map {
         Some(path) => NodeMap::load(path)?,
         None => NodeMap::builtin()?,
     };
-    let options = ExportOptions {
+    Ok(ExportOptions {
         source: source_ref(&args.source),
         graph: GraphOptions { min_confidence: args.min_confidence, min_frames: args.min_frames },
         node_map,
         morphable: !args.no_clips,
         skeleton: args.skeleton.clone(),
-    };
-    let bar = super::progress_bar(args.quiet, 0, "graph [{bar:30}] {human_pos}/{human_len} files {elapsed_precise} (eta {eta})");
+    })
+}
+
+/// The export's progress bar (files read), hidden with `quiet`.
+pub fn progress(quiet: bool) -> indicatif::ProgressBar {
+    super::progress_bar(quiet, 0, "graph [{bar:30}] {human_pos}/{human_len} files {elapsed_precise} (eta {eta})")
+}
+
+/// Runs `motionlake graph`.
+pub fn run(args: GraphArgs) -> anyhow::Result<ExitCode> {
+    let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
+    let options = export_options(&args)?;
+    let bar = progress(args.quiet);
     let summary = exports::export(&lake, &options, &args.output, &bar)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
@@ -139,7 +149,8 @@ pub fn run(args: GraphArgs) -> anyhow::Result<ExitCode> {
     Ok(if args.strict && !summary.problems.is_empty() { ExitCode::from(super::EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
 }
 
-fn print_summary(s: &ExportSummary) {
+/// The end-of-export summary.
+pub fn print_summary(s: &ExportSummary) {
     let [read, filtered, skipped] = s.segments;
     println!("graph of {}: {} nodes, {} edges, {} clips ({read} segments read, {filtered} filtered out, {skipped} skipped)", s.source, s.nodes, s.edges, s.clips);
     if let Some(p) = &s.package {

@@ -176,7 +176,8 @@ fn feature_config(args: &IndexArgs) -> anyhow::Result<Option<FeatureConfig>> {
     Ok(Some(FeatureConfig { height: args.image_height, options: FeatureOptions { frame, ..FeatureOptions::default() }, scaling, overrides }))
 }
 
-pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
+/// The library options an `index` command line (or a pipeline's `[index]`) means.
+pub fn index_options(args: &IndexArgs) -> anyhow::Result<IndexOptions> {
     if !(args.gltf_fps.is_finite() && args.gltf_fps > 0.0 && args.gltf_fps <= 10_000.0) {
         anyhow::bail!("--gltf-fps must be a positive number up to 10000, got {}", args.gltf_fps);
     }
@@ -187,18 +188,26 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         max_channels: args.max_channels,
         max_values: args.max_values,
     };
-    let features = feature_config(&args)?;
-    let options = IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features };
-    let progress = if args.quiet {
-        ProgressBar::hidden()
-    } else {
-        let bar = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
-        bar.set_style(
-            ProgressStyle::with_template("{spinner} indexing [{elapsed_precise}] {wide_bar} {binary_bytes}/{binary_total_bytes} {binary_bytes_per_sec} {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        bar
-    };
+    let features = feature_config(args)?;
+    Ok(IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features })
+}
+
+/// The indexing progress bar (files, MB/s), hidden with `quiet`.
+pub fn progress(quiet: bool) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::with_draw_target(Some(0), ProgressDrawTarget::stderr());
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} indexing [{elapsed_precise}] {wide_bar} {binary_bytes}/{binary_total_bytes} {binary_bytes_per_sec} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    bar
+}
+
+pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
+    let options = index_options(&args)?;
+    let progress = progress(args.quiet);
     let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: args.jobs.unwrap_or(0), ort_threads: 1 };
     // Loaded before the crawl, not after it: an unusable model or ONNX Runtime fails fast.
     let model = args.model.as_deref().map(|m| super::segment::load_model(m, &runtime)).transpose()?;
@@ -236,7 +245,8 @@ fn thousands(n: u64) -> String {
     out
 }
 
-fn print_summary(s: &IndexSummary) {
+/// The end-of-run table.
+pub fn print_summary(s: &IndexSummary) {
     println!(
         "indexed {} files ({} ok, {} failed) in {:.2} s: {:.1} MB/s, {} frames/s on {} threads",
         thousands(s.files),

@@ -6,11 +6,17 @@
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
+use std::time::{Instant, SystemTime};
+
 use anyhow::Context;
 use clap::Args;
+use motionlake::exports;
+use motionlake::index;
 use motionlake::labels::contact::{self, ContactParams};
+use motionlake::lake::runs::{self, RunRow};
 use motionlake::lake::Lake;
 use motionlake::limits::Limits;
+use motionlake::segments::SegmentOptions;
 use serde::Deserialize;
 
 use super::index::{FrameArg, IndexArgs, ScalingArg};
@@ -30,8 +36,11 @@ use super::index::{FrameArg, IndexArgs, ScalingArg};
 /// Relative paths are relative to the working directory, as on the command line.
 ///
 /// The run stops at the first stage that fails; the stages before it have published their
-/// tables. Exit status: 0 when every stage completed, 1 when a stage reported bad input files
-/// and strict = true, 2 when the file is invalid or a stage failed.
+/// tables. Every run, failed ones included, appends a row to the lake's `runs` table: start and
+/// end time, counts per stage, status, motionlake version and model id.
+///
+/// Exit status: 0 when every stage completed, 1 when files failed to index or takes could not
+/// be exported and strict = true, 2 when the file is invalid or a stage failed.
 ///
 /// Examples:
 ///
@@ -211,7 +220,8 @@ pub fn load(path: &Path) -> anyhow::Result<Pipeline> {
     Ok(pipeline)
 }
 
-fn stage(name: &str, quiet: bool) {
+fn stage(name: &'static str, quiet: bool, stages: &mut Vec<&'static str>) {
+    stages.push(name);
     if !quiet {
         eprintln!("== {name}");
     }
@@ -228,11 +238,50 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         println!("{}: valid; stages {}; lake {}", args.pipeline.display(), stages.join(" → "), p.lake.display());
         return Ok(ExitCode::SUCCESS);
     }
+    let (started, clock) = (SystemTime::now(), Instant::now());
+    let mut row = RunRow {
+        run_id: index::new_run_id(),
+        pipeline: args.pipeline.display().to_string(),
+        started_at: index::utc_timestamp(started),
+        motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
+        ..RunRow::default()
+    };
+    let mut stages = Vec::new();
+    let result = run_stages(&args, &p, &mut row, &mut stages);
+    row.stages = stages.join(",");
+    row.seconds = clock.elapsed().as_secs_f64();
+    row.ended_at = index::utc_timestamp(SystemTime::now());
+    row.status = match &result {
+        Ok(code) if *code == ExitCode::SUCCESS => "ok".into(),
+        Ok(_) => "bad_input".into(),
+        Err(e) => {
+            row.error = Some(format!("{}: {e:#}", stages.last().copied().unwrap_or("start")));
+            "failed".into()
+        }
+    };
+    // A failed run is recorded too, when the lake exists to record it in.
+    if p.lake.exists() {
+        match Lake::open(&p.lake).map_err(anyhow::Error::from).and_then(|lake| runs::append(&lake, &row).map_err(anyhow::Error::from)) {
+            Ok(()) => {
+                if !args.quiet {
+                    eprintln!("== run {} {} in {:.1} s (table runs)", row.run_id, row.status, row.seconds);
+                }
+            }
+            Err(e) => eprintln!("warning: the run could not be recorded in the runs table: {e:#}"),
+        }
+    }
+    result
+}
+
+fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Vec<&'static str>) -> anyhow::Result<ExitCode> {
     let jobs = args.jobs;
-    let mut status = ExitCode::SUCCESS;
+    let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: jobs.unwrap_or(0), ort_threads: 1 };
+    // Loaded before the crawl: an unusable model or ONNX Runtime fails the run before any work.
+    let model = p.segment.as_ref().map(|s| super::segment::load_model(&s.model, &runtime)).transpose()?;
+    let mut bad_input = false;
     let i = &p.index;
-    stage("index", args.quiet);
-    let index_status = super::index::run(IndexArgs {
+    stage("index", args.quiet, stages);
+    let index_args = IndexArgs {
         roots: i.roots.clone(),
         lake: p.lake.clone(),
         jobs,
@@ -253,32 +302,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         joint_map: i.joint_map.clone(),
         model: None,
         ort_lib: None,
-    })?;
-    if index_status != ExitCode::SUCCESS {
-        status = index_status;
-    }
+    };
+    let options = super::index::index_options(&index_args)?;
+    let summary = index::run(&i.roots, &p.lake, &options, &super::index::progress(args.quiet)).with_context(|| format!("indexing into {}", p.lake.display()))?;
+    super::index::print_summary(&summary);
+    (row.files, row.files_failed, row.takes, row.frames) = (Some(summary.files), Some(summary.files_failed), Some(summary.takes), Some(summary.frames));
+    row.index_seconds = Some(summary.seconds);
+    bad_input |= summary.files_failed > 0;
+    let lake = Lake::open(&p.lake)?;
     if p.labels.as_ref().is_some_and(|l| l.auto) {
-        stage("labels", args.quiet);
-        let lake = Lake::open(&p.lake)?;
+        stage("labels", args.quiet, stages);
         let s = contact::label_lake(&lake, &ContactParams::default(), None).context("auto-labelling")?;
         println!("labels {}: {} takes labelled, {} skipped", s.source, s.takes.len(), s.skipped.len());
+        row.takes_labelled = Some(s.takes.len() as u64);
     }
-    if let Some(seg) = &p.segment {
-        stage("segment", args.quiet);
-        let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: jobs.unwrap_or(0), ort_threads: 1 };
-        super::segment::run(super::segment::SegmentArgs {
-            lake: p.lake.clone(),
-            model: seg.model.clone(),
-            runtime,
-            force: seg.force,
-            sequence: Vec::new(),
-            json: false,
-            quiet: args.quiet,
-        })?;
+    if let (Some(seg), Some(model)) = (&p.segment, &model) {
+        stage("segment", args.quiet, stages);
+        let options = SegmentOptions { force: seg.force, ..SegmentOptions::default() };
+        let s = super::segment::segment(&lake, model, &runtime, &options, args.quiet)?;
+        super::segment::print_summary(&s);
+        (row.takes_segmented, row.segments, row.model_id) = (Some(s.takes as u64), Some(s.segments as u64), Some(s.model_id.clone()));
     }
     if let Some(g) = &p.graph {
-        stage("graph", args.quiet);
-        let graph_status = super::graph::run(super::graph::GraphArgs {
+        stage("graph", args.quiet, stages);
+        let options = super::graph::export_options(&super::graph::GraphArgs {
             lake: p.lake.clone(),
             source: g.source.clone(),
             min_confidence: g.min_confidence,
@@ -291,9 +338,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             json: false,
             quiet: args.quiet,
         })?;
-        if graph_status != ExitCode::SUCCESS {
-            status = graph_status;
+        let s = exports::export(&lake, &options, &g.output, &super::graph::progress(args.quiet))?;
+        super::graph::print_summary(&s);
+        if !s.package_problems.is_empty() {
+            anyhow::bail!("the Morphable Graphs package breaks {} loader rule(s): {}", s.package_problems.len(), s.package_problems.join("; "));
         }
+        (row.graph_nodes, row.graph_clips, row.export_problems) = (Some(s.nodes as u64), Some(s.clips as u64), Some(s.problems.len() as u64));
+        bad_input |= !s.problems.is_empty();
     }
-    Ok(status)
+    Ok(if p.strict && bad_input { ExitCode::from(super::EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
 }

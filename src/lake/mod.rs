@@ -16,6 +16,7 @@
 //! (zstd) plus the published symlinks.
 
 pub mod read;
+pub mod runs;
 pub mod schema;
 pub mod tables;
 

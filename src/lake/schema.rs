@@ -21,6 +21,7 @@ pub const SCHEMA_FILES: &[(&str, &str)] = &[
     ("graph_nodes", include_str!("../../schemas/graph_nodes.toml")),
     ("graph_edges", include_str!("../../schemas/graph_edges.toml")),
     ("graph_clips", include_str!("../../schemas/graph_clips.toml")),
+    ("runs", include_str!("../../schemas/runs.toml")),
 ];
 
 /// One table as described by its schema file.
