@@ -394,6 +394,11 @@ fn the_command_line_reports_bad_inputs_clearly() {
     assert_eq!(ok.status.code(), Some(0), "{}", String::from_utf8_lossy(&ok.stderr));
     let text = String::from_utf8_lossy(&ok.stdout);
     assert!(text.contains("Morphable Graphs:") && text.contains("wrote"), "{text}");
+    // --no-clips: the graph only.
+    let graph_only = bin().args(["graph", "--lake"]).arg(&lake_dir).args(["--source", "labels", "-q", "--no-clips", "-o"]).arg(tmp.path().join("o4")).output().unwrap();
+    assert_eq!(graph_only.status.code(), Some(0), "{}", String::from_utf8_lossy(&graph_only.stderr));
+    assert!(tmp.path().join("o4/graph.json").is_file() && tmp.path().join("o4/graph.svg").is_file());
+    assert!(!tmp.path().join("o4/mg").exists() && !tmp.path().join("o4/motion_graph.zip").exists());
 }
 
 /// Takes whose source file is gone become problem rows; the export goes on.

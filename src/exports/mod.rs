@@ -152,7 +152,7 @@ pub struct ExportSummary {
     pub picture_error: Option<String>,
 }
 
-/// Frames of a take in `sequences`, for turning frame numbers into clips.
+/// The lake's takes (`sequences` rows) by sequence_id.
 fn infos_by_id(lake: &Lake) -> Result<HashMap<String, SequenceInfo>, ExportError> {
     Ok(read::sequences(lake)?.into_iter().map(|s| (s.sequence_id.clone(), s)).collect())
 }
