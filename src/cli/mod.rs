@@ -1,5 +1,6 @@
 //! Subcommands, one file each.
 
+mod compact;
 mod eval;
 mod experiment;
 mod graph;
@@ -64,6 +65,8 @@ pub enum Command {
     Graph(graph::GraphArgs),
     #[allow(missing_docs)]
     Run(run::RunArgs),
+    #[allow(missing_docs)]
+    Compact(compact::CompactArgs),
 }
 
 /// A progress bar with `template` (hidden with `quiet`), for the long stages.
@@ -89,5 +92,6 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Experiment(args) => experiment::run(args),
         Command::Graph(args) => graph::run(args),
         Command::Run(args) => run::run(args),
+        Command::Compact(args) => compact::run(args),
     }
 }

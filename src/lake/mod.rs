@@ -15,6 +15,7 @@
 //! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
 //! (zstd) plus the published symlinks.
 
+pub mod compact;
 pub mod read;
 pub mod runs;
 pub mod schema;

@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use arrow_array::{Array, RecordBatch, StringArray};
+use arrow_array::{Array, ArrayRef, BinaryArray, BooleanArray, Float32Array, Float64Array, Int32Array, Int64Array, ListArray, RecordBatch, StringArray};
 
 /// The shared corpus, or None (with a message) where this checkout has none.
 pub fn corpus(sub: &str) -> Option<PathBuf> {
@@ -53,3 +53,57 @@ pub fn ort_lib_or_skip() -> Option<PathBuf> {
         }
     }
 }
+
+/// Columns that name the run rather than describe the data.
+pub const RUN_COLUMNS: [&str; 1] = ["run_id"];
+
+/// One value as text, for [`sorted_rows`].
+pub fn cell(a: &ArrayRef, i: usize) -> String {
+    if a.is_null(i) {
+        return "∅".into();
+    }
+    let any = a.as_any();
+    if let Some(v) = any.downcast_ref::<StringArray>() {
+        return v.value(i).to_string();
+    }
+    if let Some(v) = any.downcast_ref::<Int32Array>() {
+        return v.value(i).to_string();
+    }
+    if let Some(v) = any.downcast_ref::<Int64Array>() {
+        return v.value(i).to_string();
+    }
+    // Bit patterns: "identical" means identical, not close.
+    if let Some(v) = any.downcast_ref::<Float32Array>() {
+        return format!("{:08x}", v.value(i).to_bits());
+    }
+    if let Some(v) = any.downcast_ref::<Float64Array>() {
+        return format!("{:016x}", v.value(i).to_bits());
+    }
+    if let Some(v) = any.downcast_ref::<BooleanArray>() {
+        return v.value(i).to_string();
+    }
+    if let Some(v) = any.downcast_ref::<BinaryArray>() {
+        return blake3::hash(v.value(i)).to_hex().to_string();
+    }
+    if let Some(v) = any.downcast_ref::<ListArray>() {
+        let inner = v.value(i);
+        return format!("[{}]", (0..inner.len()).map(|k| cell(&inner, k)).collect::<Vec<_>>().join(","));
+    }
+    panic!("no formatter for {:?}", a.data_type());
+}
+
+/// Every row of a table as text (floats as bit patterns), run columns left out, sorted: equal
+/// for two lakes exactly when their contents are, whatever the part files and row order.
+pub fn sorted_rows(lake: &motionlake::lake::Lake, table: &str) -> Vec<String> {
+    let mut rows = Vec::new();
+    for b in lake.read_table(table).unwrap() {
+        let schema = b.schema();
+        let keep: Vec<usize> = (0..b.num_columns()).filter(|&c| !RUN_COLUMNS.contains(&schema.field(c).name().as_str())).collect();
+        for i in 0..b.num_rows() {
+            rows.push(keep.iter().map(|&c| cell(b.column(c), i)).collect::<Vec<_>>().join("|"));
+        }
+    }
+    rows.sort();
+    rows
+}
+
