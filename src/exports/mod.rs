@@ -152,13 +152,8 @@ pub struct ExportSummary {
     pub picture_error: Option<String>,
 }
 
-/// The lake's takes (`sequences` rows) by sequence_id.
-fn infos_by_id(lake: &Lake) -> Result<HashMap<String, SequenceInfo>, ExportError> {
-    Ok(read::sequences(lake)?.into_iter().map(|s| (s.sequence_id.clone(), s)).collect())
-}
-
 /// Groups takes by source file, so each file is decoded once.
-fn by_file<'a>(ids: impl Iterator<Item = &'a String>, infos: &'a HashMap<String, SequenceInfo>) -> Vec<Vec<&'a SequenceInfo>> {
+fn by_file<'a>(ids: impl Iterator<Item = &'a String>, infos: &'a BTreeMap<String, SequenceInfo>) -> Vec<Vec<&'a SequenceInfo>> {
     let mut files: BTreeMap<&str, Vec<&SequenceInfo>> = BTreeMap::new();
     for id in ids {
         if let Some(info) = infos.get(id) {
@@ -176,7 +171,7 @@ fn node_name(node: &str) -> Result<NodeName, ExportError> {
 /// Runs the export into `out` (created if missing). See the module doc for what is written.
 pub fn export(lake: &Lake, options: &ExportOptions, out: &Path, progress: &ProgressBar) -> Result<ExportSummary, ExportError> {
     let (source, mut rows) = table::read_source_rows(lake, &options.source)?;
-    let infos = infos_by_id(lake)?;
+    let infos = read::sequences_by_id(lake)?;
     let mut problems = Vec::new();
     rows.retain(|id, _| {
         let known = infos.get(id).is_some_and(|i| i.ok);
@@ -311,12 +306,11 @@ const CANDIDATES: usize = 3;
 /// Share of a primitive's clips that must agree on their sections for the folder to get them.
 const SECTION_QUORUM: f64 = 0.75;
 
-#[allow(clippy::too_many_arguments)]
 fn write_staged(
     options: &ExportOptions,
     graph: &MotionGraph,
     rows: &BTreeMap<String, Vec<LabelRow>>,
-    infos: &HashMap<String, SequenceInfo>,
+    infos: &BTreeMap<String, SequenceInfo>,
     joint_maps: &HashMap<String, [usize; crate::features::CANONICAL_COUNT]>,
     staging: &Path,
     progress: &ProgressBar,

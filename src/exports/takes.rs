@@ -54,10 +54,11 @@ pub fn load_file(infos: &[&SequenceInfo], joint_maps: &HashMap<String, [usize; C
         return Err(problem("read", "the file changed since it was indexed; run `motionlake index` again first".into()));
     }
     let options = DecodeOptions { gltf_fps: if first.fps > 0.0 { first.fps } else { DecodeOptions::default().gltf_fps }, ..DecodeOptions::default() };
-    let takes = decode::decode(format, &bytes, Path::new(path), &options).map_err(|e| problem("decode", e.to_string()))?;
+    // Options, so each take moves out once instead of being copied.
+    let mut takes: Vec<Option<Take>> = decode::decode(format, &bytes, Path::new(path), &options).map_err(|e| problem("decode", e.to_string()))?.into_iter().map(Some).collect();
     let mut out = Vec::new();
     for info in infos {
-        let Some(take) = takes.iter().find(|t| t.clip == info.clip) else {
+        let Some(take) = takes.iter_mut().find(|t| t.as_ref().is_some_and(|t| t.clip == info.clip)).and_then(Option::take) else {
             return Err(problem("decode", format!("the file no longer has animation '{}'", info.clip)));
         };
         if take.motion.frame_count() != info.frame_count {
@@ -68,7 +69,7 @@ pub fn load_file(infos: &[&SequenceInfo], joint_maps: &HashMap<String, [usize; C
             let loco = Locomotion::from_joints(&take.skeleton, joints, &world, info.fps).ok()?;
             contact::analyse(&loco, &ContactParams::default()).ok()
         });
-        out.push((info.sequence_id.clone(), SourceTake { take: take.clone(), world, contact }));
+        out.push((info.sequence_id.clone(), SourceTake { take, world, contact }));
     }
     Ok(out)
 }

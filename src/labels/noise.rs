@@ -18,7 +18,6 @@
 //! Reproducible: each take's generator is seeded with BLAKE3(seed, sequence id), so a take's noise
 //! depends only on the seed and the take, not on which other takes are in the lake.
 
-use std::collections::BTreeMap;
 
 use serde::Serialize;
 
@@ -217,7 +216,7 @@ pub fn corrupt_source(
         return Err(LabelError::Invalid(format!("label map '{}' sends no primitive to any class", map.name)));
     }
     let segments = table::read_source(lake, from)?;
-    let sequences: BTreeMap<String, read::SequenceInfo> = read::sequences(lake)?.into_iter().map(|s| (s.sequence_id.clone(), s)).collect();
+    let sequences = read::sequences_by_id(lake)?;
     let run_id = table::new_run_id(lake);
     let mut rows = Vec::new();
     let (mut labelled, mut changed) = (0, 0);

@@ -5,12 +5,8 @@
 //! one part into a new snapshot, streaming one file at a time, and publishes all of them at once:
 //! the same rows, fewer files.
 
-use std::fs::File;
-
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
-
 use super::schema::SCHEMA_FILES;
-use super::{Lake, LakeError, TableSchema};
+use super::{file_batches, Lake, LakeError, TableSchema};
 
 /// What compaction did to one table.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -45,12 +41,8 @@ pub fn compact(lake: &Lake, run_id: &str) -> Result<Vec<CompactedTable>, LakeErr
         let schema = TableSchema::load(table).map_err(|e| LakeError::Corrupt { table: table.to_string(), message: e.to_string() })?;
         let mut writer = snapshot.writer(&schema, "compact");
         for path in files {
-            let parquet_err = |source| LakeError::Parquet { path: path.clone(), source };
-            let file = File::open(path).map_err(|source| LakeError::Io { op: "opening", path: path.clone(), source })?;
-            let reader = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?.build().map_err(parquet_err)?;
-            for batch in reader {
-                let batch = batch.map_err(|e| LakeError::Parquet { path: path.clone(), source: e.into() })?;
-                writer.write(&batch)?;
+            for batch in file_batches(path)? {
+                writer.write(&batch?)?;
             }
         }
         let (written, rows) = writer.finish()?;

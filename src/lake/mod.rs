@@ -126,12 +126,8 @@ impl Lake {
     pub fn read_table(&self, table: &str) -> Result<Vec<RecordBatch>, LakeError> {
         let mut batches = Vec::new();
         for path in self.table_files(table)? {
-            let file = File::open(&path).map_err(io_err("opening", &path))?;
-            let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-                .and_then(|b| b.build())
-                .map_err(|source| LakeError::Parquet { path: path.clone(), source })?;
-            for batch in reader {
-                batches.push(batch.map_err(|e| LakeError::Parquet { path: path.clone(), source: e.into() })?);
+            for batch in file_batches(&path)? {
+                batches.push(batch?);
             }
         }
         Ok(batches)
@@ -194,6 +190,15 @@ impl Lake {
 
 fn process_alive(pid: &str) -> bool {
     !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()) && Path::new("/proc").join(pid).exists()
+}
+
+/// The record batches of one part file, read one at a time (errors name the file).
+pub(crate) fn file_batches(path: &Path) -> Result<impl Iterator<Item = Result<RecordBatch, LakeError>> + '_, LakeError> {
+    let file = File::open(path).map_err(io_err("opening", path))?;
+    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .and_then(|b| b.build())
+        .map_err(|source| LakeError::Parquet { path: path.to_path_buf(), source })?;
+    Ok(reader.map(move |batch| batch.map_err(|e| LakeError::Parquet { path: path.to_path_buf(), source: e.into() })))
 }
 
 /// A set of tables being written by one run, invisible until [`Snapshot::publish`].

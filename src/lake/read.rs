@@ -54,6 +54,11 @@ fn text(a: &StringArray, i: usize) -> String {
     }
 }
 
+/// Every take in the lake by `sequence_id`.
+pub fn sequences_by_id(lake: &Lake) -> Result<std::collections::BTreeMap<String, SequenceInfo>, LakeError> {
+    Ok(sequences(lake)?.into_iter().map(|s| (s.sequence_id.clone(), s)).collect())
+}
+
 /// Every take in the lake, sorted by `sequence_id`.
 pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
     let mut out = Vec::new();
