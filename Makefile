@@ -27,9 +27,16 @@ SCIPY_STAMP := $(VENV)/.scipy-1.17.1
 ORT_LIB = $$(ls $(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) 2>/dev/null | head -n 1)
 ORT_ENV = ORT_DYLIB_PATH="$${ORT_DYLIB_PATH:-$(ORT_LIB)}"
 
-.PHONY: run test setup build bench clean-lake
+.PHONY: run test setup browser build bench clean-lake
 
 setup: $(VENV)/.ready $(ORT_STAMP) $(SCIPY_STAMP)
+
+# Debian's Chromium, for the test that opens the run report in a headless browser.
+browser:
+	@command -v chromium >/dev/null || { \
+	  echo "installing Debian's chromium (for tests/report_html.rs)"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq chromium >/dev/null; }
 
 $(VENV)/.ready:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (https://rustup.rs) first" >&2; exit 2; }
@@ -67,8 +74,8 @@ run: setup build
 	@echo "graph_edges and graph_clips are in the lake. Try:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
-test: setup
-	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 $(ORT_ENV) $(CARGO) test --release --locked
+test: setup browser
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 $(ORT_ENV) $(CARGO) test --release --locked
 
 bench: setup build
 	$(CARGO) bench --locked --bench ingest

@@ -92,7 +92,7 @@ fn main() {
         println!("| decode + FK (BVH) | {threads} | {:.0} | {:.0} | {:.2} |", mb / t_ours, frames_ours as f64 / t_ours, t_oracle / t_ours);
         for (label, features) in [("index, no images (--no-images)", None), ("index with motion images", Some(FeatureConfig::default()))] {
             let tmp = tempfile::tempdir().expect("tempdir");
-            let options = IndexOptions { jobs: threads, decode: DecodeOptions::default(), features };
+            let options = IndexOptions { jobs: threads, decode: DecodeOptions::default(), features, ..IndexOptions::default() };
             let (t_index, frames_index) = best(|| {
                 let s = index::run(&roots, &tmp.path().join("lake"), &options, &ProgressBar::hidden()).expect("index");
                 s.frames

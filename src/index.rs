@@ -1,25 +1,44 @@
 //! `index`: crawl → decode → kinematics → lake, on a rayon pool, written as it goes.
 //!
+//! Incremental: the `manifest` table says what every file was when last read. A run reads only
+//! new and changed files (size or mtime differ, or the settings), retracts the rows of changed and
+//! deleted ones from every table, and leaves the rest alone.
+//!
+//! A run has two steps, so that N processes can share the work ([`Shard`]):
+//! 1. **stage** ([`stage`]): plan against the current manifest, index this shard's files into
+//!    `.lake/shards/<K>of<N>/`, and record the plan (`shard.json`, written last).
+//! 2. **commit** ([`commit`]): under the lake's lock, build one snapshot from the current lake
+//!    minus the retracted rows plus every shard's part files, and publish it atomically.
+//!
+//! A single-process run ([`run`]) is shard 1/1 staged and committed at once. A run killed at any
+//! point leaves the published lake as it was; the next run starts its shard again.
+//!
 //! Each worker thread owns its own part-file writers, so Parquet encoding and zstd run in parallel
 //! and nothing is collected in memory beyond one take per thread. Files are handed out largest
 //! first through a shared counter, which keeps both cores busy to the end of the run.
 //! A bad file becomes a `sequences` row with status 'error'; only lake failures stop the run.
 
+mod commit;
+
+pub use commit::commit;
+
 use std::collections::{BTreeMap, HashSet};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
 use std::time::Instant;
 
 use indicatif::ProgressBar;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-use crate::crawl::{self, Crawl, SourceFile};
+use crate::archive::{self, ArchiveError, ArchiveItem, ArchiveKind, ArchiveLimits, ProblemKind};
+use crate::crawl::{self, CrawlProblem, SourceFile, SourceKind};
 use crate::decode::{self, DecodeError, DecodeOptions, ErrorKind, Format};
 use crate::features::{self, FeatureOptions, MappingOverrides, Resampler, Scaling};
 use crate::kinematics;
+use crate::lake::manifest::ManifestRow;
 use crate::lake::tables::{self, FeatureColumns, ImageColumns, SequenceRow};
-use crate::lake::{Lake, LakeError, PartWriter, Snapshot, TableSchema};
+use crate::lake::{manifest, Lake, LakeError, PartWriter, TableSchema};
 use crate::motion::short_hex;
 
 /// Tables `index` writes (and replaces on every run).
@@ -38,11 +57,71 @@ pub struct IndexOptions {
     pub decode: DecodeOptions,
     /// Canonical mapping and motion images; `None` skips the feature stage.
     pub features: Option<FeatureConfig>,
+    /// Limits for reading archives in place.
+    pub archive: ArchiveLimits,
+    /// Read every file again, even those the manifest says are unchanged.
+    pub force: bool,
 }
 
 impl Default for IndexOptions {
     fn default() -> Self {
-        IndexOptions { jobs: 0, decode: DecodeOptions::default(), features: Some(FeatureConfig::default()) }
+        IndexOptions { jobs: 0, decode: DecodeOptions::default(), features: Some(FeatureConfig::default()), archive: ArchiveLimits::default(), force: false }
+    }
+}
+
+impl IndexOptions {
+    /// BLAKE3 of everything but `jobs` and `force`: rows made with other settings are made again.
+    pub fn settings_hash(&self) -> String {
+        let text = format!("{:?}|{:?}|{:?}", self.decode, self.features, self.archive);
+        short_hex(blake3::hash(text.as_bytes()).as_bytes())
+    }
+}
+
+/// Shard K of N: the files whose path hash is K-1 modulo N. Every process of a sharded run gets
+/// the same partition from the same crawl, on any machine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    /// K, from 1.
+    pub index: u32,
+    /// N.
+    pub count: u32,
+}
+
+impl Shard {
+    /// The whole crawl (1/1).
+    pub const WHOLE: Shard = Shard { index: 1, count: 1 };
+
+    /// Parses "K/N" (1 <= K <= N <= 4096).
+    pub fn parse(text: &str) -> Result<Shard, String> {
+        let (k, n) = text.split_once('/').ok_or_else(|| format!("'{text}' is not K/N (for example 2/3)"))?;
+        let k: u32 = k.trim().parse().map_err(|_| format!("'{text}': K is not a number"))?;
+        let n: u32 = n.trim().parse().map_err(|_| format!("'{text}': N is not a number"))?;
+        if !(1..=4096).contains(&n) || !(1..=n).contains(&k) {
+            return Err(format!("'{text}': need 1 <= K <= N <= 4096"));
+        }
+        Ok(Shard { index: k, count: n })
+    }
+
+    /// True when this shard indexes `source_path`. Archive members go with their archive.
+    pub fn owns(&self, source_path: &str) -> bool {
+        if self.count == 1 {
+            return true;
+        }
+        let h = blake3::hash(archive::outer_file(source_path).as_bytes());
+        let mut first = [0u8; 8];
+        first.copy_from_slice(&h.as_bytes()[..8]);
+        u64::from_le_bytes(first) % u64::from(self.count) == u64::from(self.index - 1)
+    }
+
+    /// The staging directory's name, `<K>of<N>`.
+    pub fn dir_name(&self) -> String {
+        format!("{}of{}", self.index, self.count)
+    }
+}
+
+impl std::fmt::Display for Shard {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.index, self.count)
     }
 }
 
@@ -66,7 +145,7 @@ impl Default for FeatureConfig {
 }
 
 /// A file that failed, for the summary.
-#[derive(Debug, Clone, Serialize, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq, Eq, PartialOrd, Ord)]
 pub struct FailedFile {
     /// `sequences.source_path`.
     pub source_path: String,
@@ -79,14 +158,24 @@ pub struct FailedFile {
 }
 
 /// What a run did, printed as a table or JSON at the end.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct IndexSummary {
     /// Id of this run; every row it wrote carries it.
     pub run_id: String,
     /// The lake directory.
     pub lake: String,
-    /// Files crawled (plus unreadable entries).
+    /// The shard this run indexed ("1/1" for a whole run; "N shards" after a commit of N).
+    pub shard: String,
+    /// Files read this run (new or changed, plus unreadable entries).
     pub files: u64,
+    /// Files skipped because the manifest says they are unchanged (same size and mtime).
+    pub files_unchanged: u64,
+    /// Files read again because their mtime changed, found to have the same content: their rows stay.
+    pub files_touched: u64,
+    /// Files gone from their root since the last run: their rows were retracted (set by commit).
+    pub files_deleted: u64,
+    /// Unchanged files that failed when last read (not read again; still error rows), by path.
+    pub known_failures: Vec<String>,
     /// Files that produced at least one ok take.
     pub files_ok: u64,
     /// Files recorded as errors.
@@ -95,7 +184,7 @@ pub struct IndexSummary {
     pub takes: u64,
     /// Frames written.
     pub frames: u64,
-    /// Distinct skeletons written.
+    /// Distinct skeletons in the lake after the run (after a stage alone: new ones it wrote).
     pub skeletons: u64,
     /// Takes mapped onto the canonical joints (they have motion images).
     pub takes_mapped: u64,
@@ -135,11 +224,18 @@ pub enum IndexError {
     /// A table schema failed to load (a build defect).
     #[error(transparent)]
     Schema(#[from] crate::lake::schema::SchemaError),
+    /// The staged shards cannot be committed (missing, mixed or stale).
+    #[error("{0}")]
+    Shards(String),
 }
 
 #[derive(Default)]
 struct Counts {
     files_ok: u64,
+    touched: u64,
+    manifest: Vec<ManifestRow>,
+    retract: Vec<String>,
+    deleted_members: Vec<String>,
     takes: u64,
     frames: u64,
     skeletons: u64,
@@ -194,30 +290,126 @@ pub fn sequence_id(source_path: &str, clip: &str) -> String {
     short_hex(h.finalize().as_bytes())
 }
 
-/// Indexes `roots` into the lake at `lake_dir`, replacing the tables `index` owns atomically.
-pub fn run(roots: &[PathBuf], lake_dir: &std::path::Path, options: &IndexOptions, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
+/// Indexes `roots` into the lake at `lake_dir`: reads new and changed files, retracts changed and
+/// deleted ones, and publishes the result atomically (shard 1/1 staged, then committed).
+pub fn run(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
+    let started = Instant::now();
+    stage(roots, lake_dir, options, Shard::WHOLE, progress)?;
+    let mut summary = commit(lake_dir)?;
+    summary.shard = Shard::WHOLE.to_string();
+    summary.seconds = started.elapsed().as_secs_f64();
+    summary.mb_per_s = summary.bytes as f64 / 1e6 / summary.seconds.max(1e-9);
+    summary.frames_per_s = summary.frames as f64 / summary.seconds.max(1e-9);
+    Ok(summary)
+}
+
+/// What a staged shard did and must change, written as `shard.json` when its part files are complete.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct ShardPlan {
+    /// "K/N".
+    shard: String,
+    /// N, for the commit's completeness check.
+    count: u32,
+    /// K.
+    index: u32,
+    /// The manifest version it planned against ([`manifest::fingerprint`]).
+    fingerprint: String,
+    /// The roots it crawled.
+    roots: Vec<String>,
+    /// Source paths whose rows every table must drop (read again, deleted, or unreadable).
+    retract: Vec<String>,
+    /// Source paths gone from their root.
+    deleted: Vec<String>,
+    /// Manifest rows of the files it read.
+    manifest: Vec<ManifestRow>,
+    /// Its summary.
+    summary: IndexSummary,
+}
+
+/// Where shard K of N stages its part files.
+pub(crate) fn shard_dir(lake: &Lake, shard: Shard) -> PathBuf {
+    lake.root().join(crate::lake::META_DIR).join("shards").join(shard.dir_name())
+}
+
+/// Stages shard `shard` of a run over `roots`: plans against the current manifest, indexes the
+/// shard's new and changed files into `.lake/shards/<K>of<N>/`, and writes its plan. Nothing is
+/// published; [`commit`] does that once every shard is staged.
+pub fn stage(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, shard: Shard, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
     let started = Instant::now();
     let crawl = crawl::crawl(roots)?;
     let lake = Lake::open(lake_dir)?;
     let run_id = new_run_id();
-    let snapshot = lake.begin_snapshot(&run_id, &TABLES)?;
+    let dir = shard_dir(&lake, shard);
+    let io = |op: &'static str, path: &Path| {
+        let path = path.to_path_buf();
+        move |source| IndexError::Lake(LakeError::Io { op, path, source })
+    };
+    if dir.exists() {
+        // A killed or superseded stage of this shard: start it again.
+        std::fs::remove_dir_all(&dir).map_err(io("removing", &dir))?;
+    }
+    for table in TABLES {
+        std::fs::create_dir_all(dir.join(table)).map_err(io("creating", &dir))?;
+    }
+    let fingerprint = manifest::fingerprint(&lake)?;
+    let known = manifest::read(&lake)?;
+    let settings = options.settings_hash();
+    let root_names: Vec<String> = roots.iter().map(|r| crawl::display_path(r)).collect();
+    let mut todo: Vec<(&SourceFile, Option<&ManifestRow>)> = Vec::new();
+    let mut unchanged = 0u64;
+    let mut known_failures = Vec::new();
+    for file in crawl.files.iter().filter(|f| shard.owns(&f.source_path)) {
+        let old = known.get(&file.source_path);
+        match old {
+            Some(m) if !options.force && m.size == file.size as i64 && m.mtime == file.mtime && m.settings == settings => {
+                unchanged += 1;
+                if m.status == "error" {
+                    known_failures.push(m.source_path.clone());
+                }
+            }
+            _ => todo.push((file, old)),
+        }
+    }
+    let problems: Vec<&CrawlProblem> = crawl.problems.iter().filter(|p| shard.owns(&p.path)).collect();
+    let crawled: HashSet<&str> =
+        crawl.files.iter().map(|f| f.source_path.as_str()).chain(crawl.problems.iter().map(|p| p.path.as_str())).collect();
+    // A member row goes with its archive: deleted when the archive is gone.
+    let deleted: Vec<String> = known
+        .values()
+        .filter(|m| root_names.contains(&m.root) && shard.owns(&m.source_path) && !crawled.contains(archive::outer_file(&m.source_path)))
+        .map(|m| m.source_path.clone())
+        .collect();
     let jobs = if options.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { options.jobs };
-    progress.set_length(crawl.total_bytes());
-    let counts = index_files(&crawl, &snapshot, options, jobs, progress)?;
+    let bytes: u64 = todo.iter().map(|(f, _)| f.size).sum();
+    progress.set_length(bytes);
+    let work = Work { files: todo, problems, dir: &dir, run_id: &run_id, settings: &settings, lake: &lake, known: &known };
+    let counts = index_files(&work, options, jobs, progress)?;
     progress.finish_and_clear();
-    snapshot.publish()?;
     let seconds = started.elapsed().as_secs_f64();
-    let bytes = crawl.total_bytes();
     let mut errors_by_kind = BTreeMap::new();
     for f in &counts.failures {
         *errors_by_kind.entry(f.kind.clone()).or_insert(0) += 1;
     }
     let mut failures = counts.failures;
     failures.sort();
-    Ok(IndexSummary {
-        run_id,
+    let mut deleted = deleted;
+    let deleted_files = deleted.iter().filter(|p| !p.contains("!/")).count() as u64;
+    deleted.extend(counts.deleted_members);
+    deleted.sort();
+    deleted.dedup();
+    let mut retract = counts.retract;
+    retract.extend(deleted.iter().cloned());
+    retract.sort();
+    retract.dedup();
+    let summary = IndexSummary {
+        run_id: run_id.clone(),
         lake: crawl::display_path(lake_dir),
-        files: (crawl.files.len() + crawl.problems.len()) as u64,
+        shard: shard.to_string(),
+        files: (work.files.len() + work.problems.len()) as u64,
+        files_unchanged: unchanged,
+        files_touched: counts.touched,
+        files_deleted: deleted_files + (deleted.iter().filter(|p| p.contains("!/")).count() as u64),
+        known_failures,
         files_ok: counts.files_ok,
         files_failed: failures.len() as u64,
         takes: counts.takes,
@@ -232,10 +424,37 @@ pub fn run(roots: &[PathBuf], lake_dir: &std::path::Path, options: &IndexOptions
         seconds,
         mb_per_s: bytes as f64 / 1e6 / seconds.max(1e-9),
         frames_per_s: counts.frames as f64 / seconds.max(1e-9),
-    })
+    };
+    let mut manifest_rows = counts.manifest;
+    manifest_rows.sort_by(|a, b| a.source_path.cmp(&b.source_path));
+    let plan = ShardPlan {
+        shard: shard.to_string(),
+        count: shard.count,
+        index: shard.index,
+        fingerprint,
+        roots: root_names,
+        retract,
+        deleted,
+        manifest: manifest_rows,
+        summary: summary.clone(),
+    };
+    let json = serde_json::to_vec_pretty(&plan).map_err(|e| IndexError::Shards(format!("encoding the shard plan: {e}")))?;
+    crate::lake::write_atomic(&dir.join(commit::PLAN_FILE), &json)?;
+    Ok(summary)
 }
 
-fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs: usize, progress: &ProgressBar) -> Result<Counts, IndexError> {
+/// One stage's work list.
+struct Work<'a> {
+    files: Vec<(&'a SourceFile, Option<&'a ManifestRow>)>,
+    problems: Vec<&'a CrawlProblem>,
+    dir: &'a Path,
+    run_id: &'a str,
+    settings: &'a str,
+    lake: &'a Lake,
+    known: &'a BTreeMap<String, ManifestRow>,
+}
+
+fn index_files(work: &Work, options: &IndexOptions, jobs: usize, progress: &ProgressBar) -> Result<Counts, IndexError> {
     let schemas = Schemas {
         sequences: TableSchema::load("sequences")?,
         skeletons: TableSchema::load("skeletons")?,
@@ -247,19 +466,21 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
         Some(f) => Some(Resampler::new(f.height).filter(|_| (1..=4096).contains(&f.height)).ok_or(IndexError::ImageHeight(f.height))?),
         None => None,
     };
-    let mut order: Vec<&SourceFile> = crawl.files.iter().collect();
-    order.sort_by(|a, b| b.size.cmp(&a.size).then_with(|| a.source_path.cmp(&b.source_path)));
+    let mut order = work.files.clone();
+    order.sort_by(|(a, _), (b, _)| b.size.cmp(&a.size).then_with(|| a.source_path.cmp(&b.source_path)));
+    // Skeletons already in the lake are not written again (commit keeps the ones still used).
+    let known_skeletons: HashSet<String> = crate::lake::read::skeleton_ids(work.lake)?;
     let shared = Shared {
         order,
         next: AtomicUsize::new(0),
         done_files: AtomicUsize::new(0),
         failed: AtomicBool::new(false),
-        seen_skeletons: Mutex::new(HashSet::new()),
+        seen_skeletons: Mutex::new(known_skeletons),
         options,
-        snapshot,
+        work,
         schemas: &schemas,
         progress,
-        total_files: crawl.files.len(),
+        total_files: work.files.len(),
         resampler: resampler.as_ref(),
     };
     let pool = rayon::ThreadPoolBuilder::new()
@@ -271,7 +492,7 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
     let mut total = Counts::default();
     // Unreadable directory entries are error rows too; worker 0's writer is closed, so use a fresh one.
     let mut problems = Worker::new(&shared, "crawl");
-    for p in &crawl.problems {
+    for p in &work.problems {
         let format = Format::from_path(std::path::Path::new(&p.path)).map_or("unknown", |f| f.as_str());
         let row = SequenceRow {
             sequence_id: sequence_id(&p.path, ""),
@@ -279,10 +500,22 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
             root: p.root.clone(),
             format: format.to_string(),
             error: Some(("crawl".into(), ErrorKind::Io.as_str().into(), p.message.clone())),
-            run_id: snapshot.run_id().to_string(),
+            run_id: work.run_id.to_string(),
             ..SequenceRow::default()
         };
         problems.counts.failures.push(FailedFile { source_path: p.path.clone(), stage: "crawl".into(), kind: "io".into(), message: p.message.clone() });
+        problems.counts.retract.push(p.path.clone());
+        problems.counts.manifest.push(ManifestRow {
+            source_path: p.path.clone(),
+            root: p.root.clone(),
+            size: 0,
+            mtime: 0,
+            content_hash: None,
+            status: "error".into(),
+            takes: 1,
+            settings: work.settings.to_string(),
+            last_run: work.run_id.to_string(),
+        });
         problems.push_sequence(row)?;
     }
     let mut all = results;
@@ -290,12 +523,16 @@ fn index_files(crawl: &Crawl, snapshot: &Snapshot, options: &IndexOptions, jobs:
     for r in all {
         let c = r?;
         total.files_ok += c.files_ok;
+        total.touched += c.touched;
         total.takes += c.takes;
         total.frames += c.frames;
         total.skeletons += c.skeletons;
         total.mapped += c.mapped;
         total.unmapped += c.unmapped;
         total.failures.extend(c.failures);
+        total.manifest.extend(c.manifest);
+        total.retract.extend(c.retract);
+        total.deleted_members.extend(c.deleted_members);
     }
     Ok(total)
 }
@@ -309,13 +546,13 @@ struct Schemas {
 }
 
 struct Shared<'a> {
-    order: Vec<&'a SourceFile>,
+    order: Vec<(&'a SourceFile, Option<&'a ManifestRow>)>,
     next: AtomicUsize,
     done_files: AtomicUsize,
     failed: AtomicBool,
     seen_skeletons: Mutex<HashSet<String>>,
     options: &'a IndexOptions,
-    snapshot: &'a Snapshot,
+    work: &'a Work<'a>,
     schemas: &'a Schemas,
     progress: &'a ProgressBar,
     total_files: usize,
@@ -335,14 +572,14 @@ struct Worker<'a> {
 
 impl<'a> Worker<'a> {
     fn new(shared: &'a Shared<'a>, tag: &str) -> Worker<'a> {
-        let s = shared.snapshot;
+        let w = |schema: &TableSchema| PartWriter::create(schema, shared.work.dir.join(&schema.name), &format!("{}-{tag}", shared.work.run_id));
         Worker {
             shared,
-            sequences: s.writer(&shared.schemas.sequences, tag),
-            skeletons: s.writer(&shared.schemas.skeletons, tag),
-            frames: s.writer(&shared.schemas.frames, tag),
-            motion_images: s.writer(&shared.schemas.motion_images, tag),
-            joint_maps: s.writer(&shared.schemas.joint_maps, tag),
+            sequences: w(&shared.schemas.sequences),
+            skeletons: w(&shared.schemas.skeletons),
+            frames: w(&shared.schemas.frames),
+            motion_images: w(&shared.schemas.motion_images),
+            joint_maps: w(&shared.schemas.joint_maps),
             pending: Vec::new(),
             counts: Counts::default(),
         }
@@ -376,7 +613,24 @@ impl<'a> Worker<'a> {
         Ok(self.counts)
     }
 
+    /// Records that `file` was read: its manifest row, and its old rows to retract.
+    fn read_done(&mut self, file: &SourceFile, hash: Option<String>, status: &str, takes: usize) {
+        self.counts.retract.push(file.source_path.clone());
+        self.counts.manifest.push(ManifestRow {
+            source_path: file.source_path.clone(),
+            root: file.root.clone(),
+            size: file.size as i64,
+            mtime: file.mtime,
+            content_hash: hash,
+            status: status.to_string(),
+            takes: takes.min(i32::MAX as usize) as i32,
+            settings: self.shared.work.settings.to_string(),
+            last_run: self.shared.work.run_id.to_string(),
+        });
+    }
+
     fn fail(&mut self, file: &SourceFile, stage: &str, error: DecodeError, hash: Option<String>) -> Result<(), LakeError> {
+        self.read_done(file, hash.clone(), "error", 1);
         let message = error.to_string();
         self.counts.failures.push(FailedFile {
             source_path: file.source_path.clone(),
@@ -388,17 +642,21 @@ impl<'a> Worker<'a> {
             sequence_id: sequence_id(&file.source_path, ""),
             source_path: file.source_path.clone(),
             root: file.root.clone(),
-            format: file.format.as_str().to_string(),
+            format: file.kind.as_str().to_string(),
             error: Some((stage.to_string(), error.kind.as_str().to_string(), message)),
             content_hash: hash,
             bytes: file.size as i64,
-            run_id: self.shared.snapshot.run_id().to_string(),
+            run_id: self.shared.work.run_id.to_string(),
             ..SequenceRow::default()
         };
         self.push_sequence(row)
     }
 
-    fn index_file(&mut self, file: &SourceFile) -> Result<(), LakeError> {
+    fn index_file(&mut self, file: &SourceFile, old: Option<&ManifestRow>) -> Result<(), LakeError> {
+        let format = match file.kind {
+            SourceKind::Motion(format) => format,
+            SourceKind::Archive(kind) => return self.index_archive(file, kind, old),
+        };
         let limits = &self.shared.options.decode.limits;
         if file.size > limits.max_file_bytes {
             let e = DecodeError::new(ErrorKind::Limit, format!("file is {} bytes, over the limit of {} (max_file_bytes)", file.size, limits.max_file_bytes));
@@ -408,12 +666,127 @@ impl<'a> Worker<'a> {
             Ok(b) => b,
             Err(e) => return self.fail(file, "read", DecodeError::new(ErrorKind::Io, e.to_string()), None),
         };
+        self.index_bytes(file, format, bytes, old, false)
+    }
+
+    /// True (and the manifest row updated) when `old` already holds these bytes under these settings.
+    fn unchanged_content(&mut self, file: &SourceFile, hash: &str, old: Option<&ManifestRow>) -> bool {
+        let same = |o: &&ManifestRow| !self.shared.options.force && o.content_hash.as_deref() == Some(hash) && o.settings == self.shared.work.settings;
+        match old.filter(same) {
+            Some(old) => {
+                // Touched, not changed: the rows stay; only the manifest learns the new mtime.
+                self.counts.touched += 1;
+                self.counts.manifest.push(ManifestRow { mtime: file.mtime, size: file.size as i64, last_run: self.shared.work.run_id.to_string(), ..old.clone() });
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Reads an archive in place: each motion member is indexed as `archive!/member`; a changed
+    /// archive re-decodes only members whose bytes changed, and retracts members it no longer has.
+    fn index_archive(&mut self, file: &SourceFile, kind: ArchiveKind, old: Option<&ManifestRow>) -> Result<(), LakeError> {
+        let hash = match hash_file(&file.path) {
+            Ok(h) => h,
+            Err(e) => return self.fail(file, "read", DecodeError::new(ErrorKind::Io, e.to_string()), None),
+        };
+        if self.unchanged_content(file, &hash, old) {
+            return Ok(());
+        }
+        let prefix = format!("{}!/", file.source_path);
+        let known = self.shared.work.known;
+        let mut seen = HashSet::new();
+        let mut members = 0usize;
+        let mut failure: Option<LakeError> = None;
+        let limits = self.shared.options.archive;
+        let walked = archive::for_each_member(&file.path, kind, &limits, &mut |item| {
+            let (path, result) = match item {
+                ArchiveItem::Member { path, format, bytes } => {
+                    let member = self.member(file, &prefix, &path, format, bytes.len() as u64);
+                    let old = known.get(&member.source_path);
+                    let r = self.index_bytes(&member, format, bytes, old, true);
+                    (member.source_path, r)
+                }
+                ArchiveItem::Problem { path, kind, message } => {
+                    let format = Format::from_path(Path::new(&path)).unwrap_or(Format::Bvh);
+                    let member = self.member(file, &prefix, &path, format, 0);
+                    let kind = match kind {
+                        ProblemKind::Limit => ErrorKind::Limit,
+                        ProblemKind::Traversal => ErrorKind::UnsafePath,
+                        ProblemKind::Corrupt => ErrorKind::CorruptArchive,
+                        ProblemKind::Unsupported => ErrorKind::Unsupported,
+                    };
+                    let r = self.fail(&member, "archive", DecodeError::new(kind, message), None);
+                    (member.source_path, r)
+                }
+            };
+            members += 1;
+            seen.insert(path);
+            match result {
+                Ok(()) => true,
+                Err(e) => {
+                    failure = Some(e);
+                    false
+                }
+            }
+        });
+        if let Some(e) = failure {
+            return Err(e);
+        }
+        // Members the archive no longer has (or that a broken archive no longer yields) go.
+        for gone in known.range(prefix.clone()..).map(|(p, _)| p).take_while(|p| p.starts_with(&prefix)).filter(|p| !seen.contains(*p)) {
+            self.counts.retract.push(gone.clone());
+            self.counts.deleted_members.push(gone.clone());
+        }
+        match walked {
+            Ok(()) => {
+                self.read_done(file, Some(hash), "ok", members);
+                self.counts.files_ok += 1;
+                Ok(())
+            }
+            Err(e) => {
+                let kind = match e {
+                    ArchiveError::Io(_) => ErrorKind::Io,
+                    ArchiveError::Corrupt(_) => ErrorKind::CorruptArchive,
+                    ArchiveError::Limit(_) => ErrorKind::Limit,
+                };
+                self.fail(file, "archive", DecodeError::new(kind, format!("{e} ({members} members read before)")), Some(hash))
+            }
+        }
+    }
+
+    /// The pseudo-file of an archive member: its own source path, the archive's root and mtime.
+    fn member(&self, archive: &SourceFile, prefix: &str, inner: &str, format: Format, size: u64) -> SourceFile {
+        SourceFile {
+            root: archive.root.clone(),
+            path: archive.path.clone(),
+            source_path: format!("{prefix}{inner}"),
+            kind: SourceKind::Motion(format),
+            size,
+            mtime: archive.mtime,
+        }
+    }
+
+    /// Decodes one file's (or member's) bytes and writes its takes.
+    fn index_bytes(&mut self, file: &SourceFile, format: Format, bytes: Vec<u8>, old: Option<&ManifestRow>, member: bool) -> Result<(), LakeError> {
         let hash = blake3::hash(&bytes).to_hex().to_string();
-        let takes = match decode::decode(file.format, &bytes, &file.path, &self.shared.options.decode) {
+        if self.unchanged_content(file, &hash, old) {
+            return Ok(());
+        }
+        let decoded = if member {
+            decode::decode_member(format, &bytes, &self.shared.options.decode)
+        } else {
+            decode::decode(format, &bytes, &file.path, &self.shared.options.decode)
+        };
+        let takes = match decoded {
             Ok(t) => t,
             Err(e) => return self.fail(file, "decode", e, Some(hash)),
         };
         drop(bytes);
+        if !member {
+            self.counts.files_ok += 1;
+        }
+        self.read_done(file, Some(hash.clone()), "ok", takes.len());
         for take in takes {
             let sequence_id = sequence_id(&file.source_path, &take.clip);
             let skeleton_id = take.skeleton.id();
@@ -444,7 +817,7 @@ impl<'a> Worker<'a> {
                 source_path: file.source_path.clone(),
                 root: file.root.clone(),
                 clip: take.clip,
-                format: file.format.as_str().to_string(),
+                format: file.kind.as_str().to_string(),
                 error: None,
                 warnings: take.warnings,
                 frame_count: Some(frames as i64),
@@ -454,11 +827,10 @@ impl<'a> Worker<'a> {
                 content_hash: Some(hash.clone()),
                 bytes: file.size as i64,
                 features,
-                run_id: self.shared.snapshot.run_id().to_string(),
+                run_id: self.shared.work.run_id.to_string(),
             };
             self.push_sequence(row)?;
         }
-        self.counts.files_ok += 1;
         Ok(())
     }
 }
@@ -515,6 +887,13 @@ impl Worker<'_> {
     }
 }
 
+/// BLAKE3 of a file, streamed (archives can be larger than memory should hold).
+fn hash_file(path: &Path) -> std::io::Result<String> {
+    let mut hasher = blake3::Hasher::new();
+    hasher.update_reader(std::fs::File::open(path)?)?;
+    Ok(hasher.finalize().to_hex().to_string())
+}
+
 fn arrow_bug(table: &'static str) -> impl Fn(arrow_schema::ArrowError) -> LakeError {
     move |_| LakeError::SchemaMismatch { table: table.to_string() }
 }
@@ -526,8 +905,8 @@ fn worker(shared: &Shared, index: usize) -> Result<Counts, LakeError> {
             break;
         }
         let i = shared.next.fetch_add(1, Ordering::Relaxed);
-        let Some(file) = shared.order.get(i) else { break };
-        if let Err(e) = w.index_file(file) {
+        let Some(&(file, old)) = shared.order.get(i) else { break };
+        if let Err(e) = w.index_file(file, old) {
             shared.failed.store(true, Ordering::Relaxed);
             return Err(e);
         }

@@ -10,12 +10,15 @@
 pub mod decode;
 pub mod exports;
 pub mod features;
+#[doc(hidden)]
+pub mod fuzzing;
 pub mod kinematics;
 pub mod labels;
 pub mod limits;
 pub mod model;
 pub mod motion;
 pub mod segments;
+pub mod archive;
 pub mod crawl;
 pub mod index;
 pub mod lake;

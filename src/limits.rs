@@ -21,6 +21,13 @@ pub struct Limits {
     /// Most values in one take: frames × channels, and frames × joints (each joint-frame is a
     /// transform in memory, 28 bytes).
     pub max_values: u64,
+    /// Longest line of a text format (BVH), in bytes: a real frame line is a few hundred bytes
+    /// per joint, so a far longer one is binary junk or a hostile file.
+    pub max_line_bytes: u64,
+    /// Largest glTF buffer, declared or loaded, in bytes.
+    pub max_buffer_bytes: u64,
+    /// Most elements in one glTF accessor (keyframe times, rotations, matrices).
+    pub max_accessor_count: u64,
 }
 
 impl Default for Limits {
@@ -31,6 +38,9 @@ impl Default for Limits {
             max_joints: 4_096,
             max_channels: 6 * 4_096,
             max_values: 100_000_000,
+            max_line_bytes: 16 << 20,
+            max_buffer_bytes: 1 << 30,
+            max_accessor_count: 50_000_000,
         }
     }
 }

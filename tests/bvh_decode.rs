@@ -768,3 +768,18 @@ fn subnormal_frame_time_is_rejected() {
     let e = decode(text.as_bytes(), &Limits::default()).unwrap_err();
     check_err(&e, ErrorKind::BadNumber, Some(23), &["Frame Time"]);
 }
+
+#[test]
+fn an_overlong_line_is_a_limit_error_naming_its_line() {
+    let real = std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/games105/idle.bvh")).unwrap();
+    let longest = real.split(|&b| b == b'\n').map(<[u8]>::len).max().unwrap() as u64;
+    assert!(decode(&real, &Limits { max_line_bytes: longest, ..Limits::default() }).is_ok(), "a limit at the longest real line passes");
+    let e = decode(&real, &Limits { max_line_bytes: longest - 1, ..Limits::default() }).unwrap_err();
+    assert_eq!(e.kind, ErrorKind::Limit);
+    assert!(e.line.is_some_and(|l| l > 1) && e.message.contains("max_line_bytes"), "{e:?}");
+    // A hostile file: one 40 MB line of digits after a valid header stops at the default limit.
+    let mut hostile = b"HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n End Site\n {\n  OFFSET 0 1 0\n }\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n".to_vec();
+    hostile.extend(std::iter::repeat_n(b'7', 40 << 20));
+    let e = decode(&hostile, &Limits::default()).unwrap_err();
+    assert_eq!((e.kind, e.line), (ErrorKind::Limit, Some(14)));
+}

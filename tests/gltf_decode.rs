@@ -1073,8 +1073,8 @@ fn absurd_declared_sizes() {
     expect_err(decode_json(&doc, 30.0), ErrorKind::Limit);
     // A count within the limit but far beyond the bytes: refused before allocating.
     let mut doc = minimal_file();
-    doc["accessors"][1]["count"] = json!(100_000_000u64);
-    doc["accessors"][0]["count"] = json!(100_000_000u64);
+    doc["accessors"][1]["count"] = json!(20_000_000u64);
+    doc["accessors"][0]["count"] = json!(20_000_000u64);
     expect_err(decode_json(&doc, 30.0), ErrorKind::BadNumber);
     // A buffer view past the buffer's end.
     let mut doc = minimal_file();
@@ -1094,6 +1094,9 @@ fn absurd_declared_sizes() {
     expect_err(decode(&text, path, &tight(Limits { max_frames: 30, ..d })), ErrorKind::Limit);
     expect_err(decode(&text, path, &tight(Limits { max_file_bytes: 10, ..d })), ErrorKind::Limit);
     assert!(decode(&text, path, &tight(Limits { max_frames: 31, ..d })).is_ok());
+    expect_err(decode(&text, path, &tight(Limits { max_accessor_count: 1, ..d })), ErrorKind::Limit);
+    expect_err(decode(&text, path, &tight(Limits { max_buffer_bytes: 8, ..d })), ErrorKind::Limit);
+    assert!(decode(&text, path, &tight(Limits { max_accessor_count: 1_000, max_buffer_bytes: 1 << 20, ..d })).is_ok());
 }
 
 #[test]

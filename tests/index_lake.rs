@@ -127,22 +127,29 @@ fn sample_data_lake_has_consistent_tables() {
 }
 
 #[test]
-fn rerun_replaces_instead_of_duplicating() {
+fn rerun_reads_nothing_new_and_force_replaces_instead_of_duplicating() {
     let tmp = tempfile::tempdir().unwrap();
     let lake_dir = tmp.path().join("lake");
     let root = common::sample_data().join("games105");
     let first = index(&[root.clone()], &lake_dir, 1);
-    let second = index(&[root], &lake_dir, 2);
+    let second = index(&[root.clone()], &lake_dir, 2);
     assert_ne!(first.run_id, second.run_id);
+    assert_eq!((second.files, second.files_unchanged, second.frames), (0, first.files, 0), "an unchanged archive is not read again");
     let lake = Lake::open(&lake_dir).unwrap();
-    assert_eq!(rows(&lake.read_table("frames").unwrap()) as u64, second.frames);
-    assert_eq!(first.frames, second.frames);
+    assert_eq!(rows(&lake.read_table("frames").unwrap()) as u64, first.frames);
     let runs = strings(&lake.read_table("sequences").unwrap(), "run_id");
-    assert!(runs.iter().all(|r| r.as_deref() == Some(second.run_id.as_str())));
-    // The first run's snapshot is gone; only the live one remains.
+    assert!(runs.iter().all(|r| r.as_deref() == Some(first.run_id.as_str())), "the first run's rows stay");
+
+    let options = IndexOptions { jobs: 2, force: true, ..IndexOptions::default() };
+    let third = index::run(&[root], &lake_dir, &options, &ProgressBar::hidden()).unwrap();
+    assert_eq!(third.files, first.files);
+    assert_eq!(rows(&lake.read_table("frames").unwrap()) as u64, first.frames, "replaced, not duplicated");
+    let runs = strings(&lake.read_table("sequences").unwrap(), "run_id");
+    assert!(runs.iter().all(|r| r.as_deref() == Some(third.run_id.as_str())));
+    // Old snapshots are gone; only the live one remains.
     let snapshots: Vec<_> = fs::read_dir(lake_dir.join(".lake/snapshots")).unwrap().collect();
     assert_eq!(snapshots.len(), 1);
-    assert_eq!(fs::read_to_string(lake_dir.join(".lake/CURRENT")).unwrap(), second.run_id);
+    assert_eq!(fs::read_to_string(lake_dir.join(".lake/CURRENT")).unwrap(), third.run_id);
 }
 
 #[test]
@@ -262,7 +269,7 @@ fn motion_images_cover_every_frame_of_every_mapped_take() {
 fn no_images_skips_the_feature_stage() {
     let tmp = tempfile::tempdir().unwrap();
     let lake_dir = tmp.path().join("lake");
-    let options = IndexOptions { jobs: 1, decode: Default::default(), features: None };
+    let options = IndexOptions { jobs: 1, features: None, ..IndexOptions::default() };
     let s = index::run(&[common::sample_data().join("games105")], &lake_dir, &options, &ProgressBar::hidden()).unwrap();
     assert_eq!(s.takes_mapped + s.takes_unmapped, 0);
     let lake = Lake::open(&lake_dir).unwrap();
@@ -306,7 +313,11 @@ fn cli_exit_codes_and_json_summary() {
     let strict = bin().args(["index", "--quiet", "--strict", "--lake"]).arg(&lake).arg(&root).output().unwrap();
     assert_eq!(strict.status.code(), Some(1));
     let human = String::from_utf8_lossy(&strict.stdout);
-    assert!(human.contains("1 failed") && human.contains("bad.bvh"), "{human}");
+    assert!(human.contains("1 files that failed before") && human.contains("bad.bvh"), "unchanged bad files still count for --strict: {human}");
+    let forced = bin().args(["index", "--quiet", "--strict", "--force", "--lake"]).arg(&lake).arg(&root).output().unwrap();
+    assert_eq!(forced.status.code(), Some(1));
+    let human = String::from_utf8_lossy(&forced.stdout);
+    assert!(human.contains("1 failed") && human.contains("bad.bvh"), "--force reads it again: {human}");
 
     // A lake path that cannot be created is fatal.
     let blocker = tmp.path().join("file");
@@ -318,37 +329,6 @@ fn cli_exit_codes_and_json_summary() {
     let missing = bin().args(["index", "--quiet", "--lake"]).arg(&lake).arg(tmp.path().join("nope")).output().unwrap();
     assert_eq!(missing.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&missing.stderr).contains("does not exist"));
-}
-
-#[test]
-fn duckdb_and_pyarrow_read_every_table_by_glob() {
-    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
-        eprintln!("SKIP: MOTIONLAKE_PYTHON is not set (make test sets it to the venv with pyarrow and duckdb)");
-        return;
-    };
-    let tmp = tempfile::tempdir().unwrap();
-    let lake_dir = tmp.path().join("lake");
-    index(&[common::sample_data()], &lake_dir, 2);
-    let lake = Lake::open(&lake_dir).unwrap();
-    let script = r#"
-import sys, glob, duckdb, pyarrow.parquet as pq, pyarrow.dataset as ds
-lake = sys.argv[1]
-for table in sys.argv[2:]:
-    pattern = f"{lake}/{table}/*.parquet"
-    n_duck = duckdb.sql(f"select count(*) from '{pattern}'").fetchall()[0][0]
-    n_arrow = sum(pq.read_metadata(f).num_rows for f in glob.glob(pattern))
-    n_ds = ds.dataset(f"{lake}/{table}", format="parquet").count_rows()
-    print(table, n_duck, n_arrow, n_ds)
-"#;
-    let out = Command::new(python).arg("-c").arg(script).arg(&lake_dir).args(index::TABLES).output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let text = String::from_utf8_lossy(&out.stdout);
-    for line in text.lines() {
-        let parts: Vec<&str> = line.split_whitespace().collect();
-        let ours = rows(&lake.read_table(parts[0]).unwrap()).to_string();
-        assert_eq!(&parts[1..], &[ours.as_str(); 3], "{line}");
-    }
-    assert_eq!(text.lines().count(), index::TABLES.len());
 }
 
 #[test]

@@ -49,7 +49,7 @@ fn a_pipeline_runs_index_labels_segment_and_graph() {
     let runs = lake.read_table("runs").unwrap();
     assert_eq!(common::rows(&runs), 1);
     assert_eq!(common::strings(&runs, "status"), [Some("ok".to_string())]);
-    assert_eq!(common::strings(&runs, "stages"), [Some("index,labels,segment,graph".to_string())]);
+    assert_eq!(common::strings(&runs, "stages"), [Some("index,labels,segment,graph,report".to_string())]);
     assert_eq!(common::strings(&runs, "model_id")[0].as_deref().map(str::len), Some(16));
     let failing = tmp.path().join("f.toml");
     fs::write(

@@ -251,10 +251,13 @@ fn a_changed_file_is_segmented_again_and_replaced() {
     let fixed = format!("Frames: {}", n - 1);
     lines[frames_line] = &fixed;
     std::fs::write(&file, lines.join("\n") + "\n").unwrap();
+    let walk_frames = n;
     index::run(std::slice::from_ref(&root), &lake_dir, &opts, &ProgressBar::hidden()).unwrap();
+    // Re-indexing retracts the edited take's predictions and segments at once.
+    assert_eq!(strings(&lake, "frame_predictions", "model_id").len(), rows - walk_frames, "index retracts the changed take's rows");
 
     let again = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();
-    assert_eq!((again.takes, again.changed, again.already_segmented), (1, 1, 5), "only the edited take runs again");
+    assert_eq!((again.takes, again.already_segmented), (1, 5), "only the edited take runs again");
     assert_eq!(strings(&lake, "frame_predictions", "model_id").len(), rows - 1, "its old rows are replaced, one frame fewer");
     let hashes: HashSet<String> = strings(&lake, "segments", "content_hash").into_iter().collect();
     let current: HashSet<String> = read::sequences(&lake).unwrap().into_iter().map(|s| s.content_hash).collect();

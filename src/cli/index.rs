@@ -9,30 +9,44 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use motionlake::decode::DecodeOptions;
 use motionlake::features::{DatasetRanges, FeatureOptions, LocalFrame, MappingOverrides, Scaling};
 use motionlake::index::{self, FeatureConfig, IndexOptions, IndexSummary};
+use motionlake::archive::ArchiveLimits;
 use motionlake::limits::Limits;
 
 use super::EXIT_BAD_INPUT;
 
 /// Crawl ROOTs and write (or refresh) the lake
 ///
-/// Every `.bvh`, `.gltf` and `.glb` file under the ROOTs is decoded on a thread pool, its joints'
-/// world positions are computed for every frame, its skeleton is mapped onto the 19 canonical
-/// joints, and its motion image is made (the DT-FCN's input). The lake's `sequences`,
-/// `skeletons`, `frames`, `motion_images` and `joint_maps` tables are replaced by the result in
-/// one atomic step per table: readers see the previous lake or the new one, never a
-/// half-written table.
+/// Every `.bvh`, `.gltf` and `.glb` file under the ROOTs, and every such member of a `.zip`,
+/// `.tar`, `.tar.gz` or `.tgz` archive (read in place, never extracted; its source_path is
+/// `archive.zip!/inner/path.bvh`), is decoded on a thread pool, its joints' world positions are computed for every frame, its skeleton is mapped onto the 19 canonical
+/// joints, and its motion image is made (the DT-FCN's input), into the lake's `sequences`,
+/// `skeletons`, `frames`, `motion_images` and `joint_maps` tables.
+///
+/// Incremental and safe to repeat: the `manifest` table remembers each file's size, mtime and
+/// hash. Unchanged files are not read again; a changed file's rows are replaced in every table
+/// (labels, segments and predictions included), and the rows of a file gone from its ROOT are
+/// retracted. The result is published in one atomic step: readers see the previous lake or the
+/// new one, never half a run, and a killed run leaves the lake as it was.
+///
+/// Sharding: `--shard K/N` indexes only the files whose path hash falls in shard K and stages
+/// them without publishing; once all N shards are staged (in any order, on any machines that
+/// share the lake directory), `motionlake commit --lake DIR` publishes them as one run.
 ///
 /// A file that cannot be read or decoded does not stop the run: it becomes a `sequences` row with
 /// status 'error' and a message naming the stage, the cause and, for BVH, the line.
 ///
 /// Exit status: 0 when the run completed (even if some files were bad), 1 with --strict when any
-/// file failed, 2 when the lake could not be written or the arguments are wrong.
+/// file under the ROOTs is an error row (read this run, or unchanged since it failed), 2 when the
+/// lake could not be written or the arguments are wrong.
 ///
 /// Examples:
 ///
 ///   motionlake index ~/mocap --lake ~/lake
 ///
 ///   motionlake index archive/cmu archive/bandai --lake lake --jobs 2 --json
+///
+///   for k in 1 2 3; do motionlake index ~/mocap --lake ~/lake --shard $k/3 & done; wait
+///   motionlake commit --lake ~/lake
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct IndexArgs {
@@ -55,6 +69,15 @@ pub struct IndexArgs {
     /// Exit with status 1 if any file failed to decode.
     #[arg(long)]
     pub strict: bool,
+
+    /// Read every file again, even those the manifest says are unchanged.
+    #[arg(long)]
+    pub force: bool,
+
+    /// Index only shard K of N (files partitioned by path hash) and stage it; publish all N
+    /// with `motionlake commit`.
+    #[arg(long, value_name = "K/N", value_parser = parse_shard)]
+    pub shard: Option<index::Shard>,
 
     /// Hide the progress bar.
     #[arg(long, short = 'q')]
@@ -83,6 +106,39 @@ pub struct IndexArgs {
     /// Most values in one take: frames × channels, and frames × joints.
     #[arg(long, value_name = "N", default_value_t = Limits::default().max_values, help_heading = "Limits")]
     pub max_values: u64,
+
+    /// Longest line of a BVH file, in bytes.
+    #[arg(long, value_name = "BYTES", default_value_t = Limits::default().max_line_bytes, help_heading = "Limits")]
+    pub max_line_bytes: u64,
+
+    /// Largest glTF buffer, declared or loaded, in bytes.
+    #[arg(long, value_name = "BYTES", default_value_t = Limits::default().max_buffer_bytes, help_heading = "Limits")]
+    pub max_buffer_bytes: u64,
+
+    /// Most elements in one glTF accessor.
+    #[arg(long, value_name = "N", default_value_t = Limits::default().max_accessor_count, help_heading = "Limits")]
+    pub max_accessor_count: u64,
+
+    /// Most entries in one archive (.zip, .tar, .tar.gz, .tgz); more stops the archive.
+    #[arg(long, value_name = "N", default_value_t = ArchiveLimits::default().max_members, help_heading = "Archives")]
+    pub max_members: u64,
+
+    /// Largest archive member read, in uncompressed bytes; larger members become error rows.
+    #[arg(long, value_name = "BYTES", default_value_t = ArchiveLimits::default().max_member_bytes, help_heading = "Archives")]
+    pub max_member_bytes: u64,
+
+    /// Most uncompressed bytes read from one archive, nested archives included.
+    #[arg(long, value_name = "BYTES", default_value_t = ArchiveLimits::default().max_total_bytes, help_heading = "Archives")]
+    pub max_total_bytes: u64,
+
+    /// Highest compression ratio accepted for a member over 1 MiB, and for a .tar.gz stream
+    /// (zip bombs).
+    #[arg(long, value_name = "N", default_value_t = ArchiveLimits::default().max_ratio, help_heading = "Archives")]
+    pub max_ratio: u64,
+
+    /// Archives inside archives: 1 reads archives in an archive but none deeper; 0 reads none.
+    #[arg(long, value_name = "N", default_value_t = ArchiveLimits::default().max_depth, help_heading = "Archives")]
+    pub max_depth: u32,
 
     /// Skip the feature stage: no canonical joint mapping, no motion_images or joint_maps rows.
     #[arg(long, help_heading = "Motion images")]
@@ -120,6 +176,10 @@ pub struct IndexArgs {
     /// The ONNX Runtime library, for --model.
     #[arg(long, value_name = "PATH", help_heading = "Segmentation")]
     pub ort_lib: Option<PathBuf>,
+}
+
+fn parse_shard(text: &str) -> Result<index::Shard, String> {
+    index::Shard::parse(text)
 }
 
 /// `--local-frame` values.
@@ -187,9 +247,21 @@ pub fn index_options(args: &IndexArgs) -> anyhow::Result<IndexOptions> {
         max_joints: args.max_joints,
         max_channels: args.max_channels,
         max_values: args.max_values,
+        max_line_bytes: args.max_line_bytes,
+        max_buffer_bytes: args.max_buffer_bytes,
+        max_accessor_count: args.max_accessor_count,
     };
     let features = feature_config(args)?;
-    Ok(IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features })
+    Ok(IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features,
+        archive: ArchiveLimits {
+            max_members: args.max_members,
+            max_member_bytes: args.max_member_bytes,
+            max_total_bytes: args.max_total_bytes,
+            max_ratio: args.max_ratio,
+            max_depth: args.max_depth,
+        },
+        force: args.force,
+    })
 }
 
 /// The indexing progress bar (files, MB/s), hidden with `quiet`.
@@ -211,6 +283,19 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
     let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: args.jobs.unwrap_or(0), ort_threads: 1 };
     // Loaded before the crawl, not after it: an unusable model or ONNX Runtime fails fast.
     let model = args.model.as_deref().map(|m| super::segment::load_model(m, &runtime)).transpose()?;
+    if let Some(shard) = args.shard.filter(|s| s.count > 1) {
+        if model.is_some() {
+            anyhow::bail!("--model segments published takes; with --shard, run `motionlake segment` after `motionlake commit`");
+        }
+        let summary = index::stage(&args.roots, &args.lake, &options, shard, &progress).with_context(|| format!("staging shard {shard} of {}", args.lake.display()))?;
+        if args.json {
+            println!("{}", serde_json::to_string_pretty(&summary)?);
+        } else {
+            print_summary(&summary);
+            println!("staged shard {shard}; publish all {} shards with: motionlake commit --lake {}", shard.count, args.lake.display());
+        }
+        return Ok(if args.strict && summary.any_failed() { ExitCode::from(EXIT_BAD_INPUT) } else { ExitCode::SUCCESS });
+    }
     let summary = index::run(&args.roots, &args.lake, &options, &progress).with_context(|| format!("indexing into {}", args.lake.display()))?;
     let segmented = match &model {
         Some(model) => {
@@ -230,7 +315,7 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
             super::segment::print_summary(seg);
         }
     }
-    Ok(if args.strict && summary.files_failed > 0 { ExitCode::from(EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
+    Ok(if args.strict && summary.any_failed() { ExitCode::from(EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
 }
 
 fn thousands(n: u64) -> String {
@@ -249,7 +334,7 @@ fn thousands(n: u64) -> String {
 pub fn print_summary(s: &IndexSummary) {
     println!(
         "indexed {} files ({} ok, {} failed) in {:.2} s: {:.1} MB/s, {} frames/s on {} threads",
-        thousands(s.files),
+        thousands(s.files - s.files_touched),
         thousands(s.files_ok),
         thousands(s.files_failed),
         s.seconds,
@@ -257,6 +342,14 @@ pub fn print_summary(s: &IndexSummary) {
         thousands(s.frames_per_s as u64),
         s.jobs
     );
+    let mut unchanged = format!("{} unchanged", thousands(s.files_unchanged));
+    if s.files_touched > 0 {
+        unchanged += &format!(", {} touched (same content)", thousands(s.files_touched));
+    }
+    if s.files_deleted > 0 {
+        unchanged += &format!(", {} deleted (rows retracted)", thousands(s.files_deleted));
+    }
+    println!("  files      {unchanged}");
     println!("  takes      {}", thousands(s.takes));
     println!("  frames     {}", thousands(s.frames));
     println!("  skeletons  {}", thousands(s.skeletons));
@@ -273,6 +366,16 @@ pub fn print_summary(s: &IndexSummary) {
         }
         if s.failures.len() > SHOWN {
             println!("    … and {} more (see --json, or the sequences table where status = 'error')", s.failures.len() - SHOWN);
+        }
+    }
+    if !s.known_failures.is_empty() {
+        println!("  unchanged  {} files that failed before, not read again:", thousands(s.known_failures.len() as u64));
+        const SHOWN: usize = 10;
+        for path in s.known_failures.iter().take(SHOWN) {
+            println!("    {path}");
+        }
+        if s.known_failures.len() > SHOWN {
+            println!("    … and {} more (see the sequences table where status = 'error')", s.known_failures.len() - SHOWN);
         }
     }
     println!("lake {} (run {})", s.lake, s.run_id);

@@ -1,11 +1,14 @@
 //! Subcommands, one file each.
 
+mod commit;
 mod compact;
 mod eval;
 mod experiment;
 mod graph;
 mod index;
 mod labels;
+#[cfg(feature = "sql")]
+mod query;
 mod ranges;
 mod render;
 mod run;
@@ -65,6 +68,11 @@ pub enum Command {
     Graph(graph::GraphArgs),
     #[allow(missing_docs)]
     Run(run::RunArgs),
+    #[cfg(feature = "sql")]
+    #[allow(missing_docs)]
+    Query(query::QueryArgs),
+    #[allow(missing_docs)]
+    Commit(commit::CommitArgs),
     #[allow(missing_docs)]
     Compact(compact::CompactArgs),
 }
@@ -92,6 +100,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Experiment(args) => experiment::run(args),
         Command::Graph(args) => graph::run(args),
         Command::Run(args) => run::run(args),
+        #[cfg(feature = "sql")]
+        Command::Query(args) => query::run(args),
+        Command::Commit(args) => commit::run(args),
         Command::Compact(args) => compact::run(args),
     }
 }

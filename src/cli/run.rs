@@ -11,10 +11,12 @@ use std::time::{Instant, SystemTime};
 use anyhow::Context;
 use clap::Args;
 use motionlake::exports;
+use motionlake::exports::report::{self, ReportInput, StageRow};
 use motionlake::index;
 use motionlake::labels::contact::{self, ContactParams};
 use motionlake::lake::runs::{self, RunRow};
 use motionlake::lake::Lake;
+use motionlake::archive::ArchiveLimits;
 use motionlake::limits::Limits;
 use motionlake::segments::SegmentOptions;
 use serde::Deserialize;
@@ -65,6 +67,10 @@ pub struct RunArgs {
     /// The ONNX Runtime library for [segment] (else ORT_DYLIB_PATH, else the setup directory).
     #[arg(long, value_name = "PATH")]
     pub ort_lib: Option<PathBuf>,
+
+    /// Read every source file again, even those the lake's manifest says are unchanged.
+    #[arg(long)]
+    pub force: bool,
 
     /// No progress bars.
     #[arg(long, short)]
@@ -128,6 +134,9 @@ pub struct IndexStage {
     /// Size limits checked before allocating.
     #[serde(default)]
     pub limits: Limits,
+    /// Limits for archives read in place.
+    #[serde(default)]
+    pub archives: ArchiveLimits,
 }
 
 fn default_frame() -> FrameArg {
@@ -220,10 +229,34 @@ pub fn load(path: &Path) -> anyhow::Result<Pipeline> {
     Ok(pipeline)
 }
 
-fn stage(name: &'static str, quiet: bool, stages: &mut Vec<&'static str>) {
-    stages.push(name);
-    if !quiet {
-        eprintln!("== {name}");
+/// The stages a run went through, with their timings and counts for the report.
+struct StageLog {
+    names: Vec<&'static str>,
+    rows: Vec<StageRow>,
+    started: Instant,
+    quiet: bool,
+}
+
+impl StageLog {
+    fn begin(&mut self, name: &'static str) {
+        self.names.push(name);
+        self.started = Instant::now();
+        if !self.quiet {
+            eprintln!("== {name}");
+        }
+    }
+
+    fn done(&mut self, counts: String) {
+        let name = self.names.last().copied().unwrap_or("start").to_string();
+        self.rows.push(StageRow { name, seconds: self.started.elapsed().as_secs_f64(), counts });
+    }
+
+    /// The rows, with the stage that failed (if one did) as the last.
+    fn finish(mut self) -> Vec<StageRow> {
+        if self.names.len() > self.rows.len() {
+            self.done("failed".into());
+        }
+        self.rows
     }
 }
 
@@ -246,9 +279,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
         ..RunRow::default()
     };
-    let mut stages = Vec::new();
-    let result = run_stages(&args, &p, &mut row, &mut stages);
-    row.stages = stages.join(",");
+    let mut log = StageLog { names: Vec::new(), rows: Vec::new(), started: Instant::now(), quiet: args.quiet };
+    let result = run_stages(&args, &p, &mut row, &mut log);
+    let mut stages = log.names.clone();
     row.seconds = clock.elapsed().as_secs_f64();
     row.ended_at = index::utc_timestamp(SystemTime::now());
     row.status = match &result {
@@ -259,7 +292,31 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             "failed".into()
         }
     };
-    // A failed run is recorded too, when the lake exists to record it in.
+    let timings = log.finish();
+    // Every run, failed ones too, leaves its report and its runs row in the lake (if it exists).
+    if p.lake.exists() {
+        let report_path = p.lake.join("report.html");
+        let input = ReportInput {
+            pipeline: row.pipeline.clone(),
+            run_id: row.run_id.clone(),
+            status: row.status.clone(),
+            error: row.error.clone(),
+            started_at: row.started_at.clone(),
+            seconds: row.seconds,
+            stages: timings,
+            graph_svg: p.graph.as_ref().map(|g| g.output.join("graph.svg")).filter(|_| stages.contains(&"graph")),
+        };
+        match Lake::open(&p.lake).map_err(anyhow::Error::from).and_then(|lake| report::write_report(&lake, &input, &report_path).map_err(anyhow::Error::from)) {
+            Ok(_) => {
+                stages.push("report");
+                if !args.quiet {
+                    eprintln!("== report {}", report_path.display());
+                }
+            }
+            Err(e) => eprintln!("warning: the run report could not be written: {e:#}"),
+        }
+    }
+    row.stages = stages.join(",");
     if p.lake.exists() {
         match Lake::open(&p.lake).map_err(anyhow::Error::from).and_then(|lake| runs::append(&lake, &row).map_err(anyhow::Error::from)) {
             Ok(()) => {
@@ -273,20 +330,22 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     result
 }
 
-fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Vec<&'static str>) -> anyhow::Result<ExitCode> {
+fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut StageLog) -> anyhow::Result<ExitCode> {
     let jobs = args.jobs;
     let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: jobs.unwrap_or(0), ort_threads: 1 };
     // Loaded before the crawl: an unusable model or ONNX Runtime fails the run before any work.
     let model = p.segment.as_ref().map(|s| super::segment::load_model(&s.model, &runtime)).transpose()?;
     let mut bad_input = false;
     let i = &p.index;
-    stage("index", args.quiet, stages);
+    stages.begin("index");
     let index_args = IndexArgs {
         roots: i.roots.clone(),
         lake: p.lake.clone(),
         jobs,
         gltf_fps: i.gltf_fps,
         strict: p.strict,
+        force: args.force,
+        shard: None,
         quiet: args.quiet,
         json: false,
         max_file_bytes: i.limits.max_file_bytes,
@@ -294,6 +353,14 @@ fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Vec<&
         max_joints: i.limits.max_joints,
         max_channels: i.limits.max_channels,
         max_values: i.limits.max_values,
+        max_line_bytes: i.limits.max_line_bytes,
+        max_buffer_bytes: i.limits.max_buffer_bytes,
+        max_accessor_count: i.limits.max_accessor_count,
+        max_members: i.archives.max_members,
+        max_member_bytes: i.archives.max_member_bytes,
+        max_total_bytes: i.archives.max_total_bytes,
+        max_ratio: i.archives.max_ratio,
+        max_depth: i.archives.max_depth,
         no_images: !i.images,
         image_height: i.image_height,
         local_frame: i.local_frame,
@@ -308,23 +375,29 @@ fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Vec<&
     super::index::print_summary(&summary);
     (row.files, row.files_failed, row.takes, row.frames) = (Some(summary.files), Some(summary.files_failed), Some(summary.takes), Some(summary.frames));
     row.index_seconds = Some(summary.seconds);
-    bad_input |= summary.files_failed > 0;
+    bad_input |= summary.any_failed();
+    stages.done(format!(
+        "{} files read ({} failed), {} unchanged, {} deleted; {} takes, {} frames",
+        summary.files, summary.files_failed, summary.files_unchanged, summary.files_deleted, summary.takes, summary.frames
+    ));
     let lake = Lake::open(&p.lake)?;
     if p.labels.as_ref().is_some_and(|l| l.auto) {
-        stage("labels", args.quiet, stages);
+        stages.begin("labels");
         let s = contact::label_lake(&lake, &ContactParams::default(), None).context("auto-labelling")?;
         println!("labels {}: {} takes labelled, {} skipped", s.source, s.takes.len(), s.skipped.len());
+        stages.done(format!("{}: {} takes labelled, {} skipped", s.source, s.takes.len(), s.skipped.len()));
         row.takes_labelled = Some(s.takes.len() as u64);
     }
     if let (Some(seg), Some(model)) = (&p.segment, &model) {
-        stage("segment", args.quiet, stages);
+        stages.begin("segment");
         let options = SegmentOptions { force: seg.force, ..SegmentOptions::default() };
         let s = super::segment::segment(&lake, model, &runtime, &options, args.quiet)?;
         super::segment::print_summary(&s);
         (row.takes_segmented, row.segments, row.model_id) = (Some(s.takes as u64), Some(s.segments as u64), Some(s.model_id.clone()));
+        stages.done(format!("model {}: {} takes segmented ({} already done), {} segments", s.model_id, s.takes, s.already_segmented, s.segments));
     }
     if let Some(g) = &p.graph {
-        stage("graph", args.quiet, stages);
+        stages.begin("graph");
         let options = super::graph::export_options(&super::graph::GraphArgs {
             lake: p.lake.clone(),
             source: g.source.clone(),
@@ -345,6 +418,7 @@ fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Vec<&
         }
         (row.graph_nodes, row.graph_clips, row.export_problems) = (Some(s.nodes as u64), Some(s.clips as u64), Some(s.problems.len() as u64));
         bad_input |= !s.problems.is_empty();
+        stages.done(format!("{} nodes, {} clips, {} takes not exported", s.nodes, s.clips, s.problems.len()));
     }
     Ok(if p.strict && bad_input { ExitCode::from(super::EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
 }

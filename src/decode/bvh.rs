@@ -35,6 +35,18 @@ const SNIFF_BYTES: usize = 4096;
 /// No real joint has more channels than this; larger counts are garbage.
 const MAX_CHANNELS_PER_JOINT: u64 = 64;
 
+/// Rejects a file with a line longer than `max` bytes, naming the line (one pass, before parsing).
+fn check_line_lengths(text: &[u8], max: u64) -> Result<(), DecodeError> {
+    let mut line = 1;
+    for chunk in text.split(|&b| b == b'\n') {
+        if chunk.len() as u64 > max {
+            return Err(DecodeError::at_line(ErrorKind::Limit, line, format!("line is {} bytes, over the limit of {max} (max_line_bytes)", chunk.len())));
+        }
+        line += 1;
+    }
+    Ok(())
+}
+
 /// Decodes one BVH file.
 pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Take, DecodeError> {
     if bytes.len() as u64 > limits.max_file_bytes {
@@ -44,6 +56,7 @@ pub fn decode(bytes: &[u8], limits: &Limits) -> Result<Take, DecodeError> {
         ));
     }
     let text = sniff(bytes)?;
+    check_line_lengths(text, limits.max_line_bytes)?;
     let mut lexer = Lexer { bytes: text, pos: 0 };
     let (mut skeleton, layout) = parse_hierarchy(&mut lexer, limits)?;
     let (frames, frame_time) = parse_motion_header(&mut lexer, layout.channel_count, skeleton.len(), limits)?;

@@ -68,6 +68,17 @@ const UNIT_SCALE_TOLERANCE: f32 = 1e-6;
 /// `path` is used only to resolve relative buffer URIs; `bytes` is the whole file. See the module
 /// documentation for how skins are chosen, how time is sampled and what is folded into the roots.
 pub fn decode(bytes: &[u8], path: &Path, options: &DecodeOptions) -> Result<Vec<Take>, DecodeError> {
+    decode_with_base(bytes, Some(path), options)
+}
+
+/// Decodes glTF or GLB bytes that are not a file of their own (an archive member): buffers must
+/// be embedded (GLB `BIN` chunk or `data:` URIs); a relative buffer URI is an error, never a
+/// read of whatever file happens to sit at that path on this machine.
+pub fn decode_in_memory(bytes: &[u8], options: &DecodeOptions) -> Result<Vec<Take>, DecodeError> {
+    decode_with_base(bytes, None, options)
+}
+
+fn decode_with_base(bytes: &[u8], path: Option<&Path>, options: &DecodeOptions) -> Result<Vec<Take>, DecodeError> {
     let limits = &options.limits;
     let fps = options.gltf_fps;
     if !(fps.is_finite() && fps > 0.0) {
@@ -377,7 +388,7 @@ impl Buffers<'_> {
 /// Loads the buffers that animation samplers read, and only those.
 fn load_buffers<'a>(
     doc: &gltf::Document,
-    path: &Path,
+    path: Option<&Path>,
     blob: Option<&'a [u8]>,
     limits: &Limits,
 ) -> Result<Buffers<'a>, DecodeError> {
@@ -404,7 +415,7 @@ fn load_buffers<'a>(
         }
     }
 
-    let base = path.parent().unwrap_or_else(|| Path::new(""));
+    let base = path.map(|p| p.parent().unwrap_or_else(|| Path::new("")));
     let mut data = Vec::with_capacity(needed.len());
     for (buffer, needed) in doc.buffers().zip(needed) {
         data.push(if needed { Some(load_buffer(&buffer, base, blob, limits)?) } else { None });
@@ -414,16 +425,16 @@ fn load_buffers<'a>(
 
 fn load_buffer<'a>(
     buffer: &gltf::Buffer,
-    base: &Path,
+    base: Option<&Path>,
     blob: Option<&'a [u8]>,
     limits: &Limits,
 ) -> Result<Cow<'a, [u8]>, DecodeError> {
     let i = buffer.index();
     let declared = buffer.length() as u64;
-    if declared > limits.max_file_bytes {
+    if declared > limits.max_buffer_bytes.min(limits.max_file_bytes) {
         return Err(DecodeError::new(
             ErrorKind::Limit,
-            format!("buffer {i} declares {declared} bytes; the limit is {}", limits.max_file_bytes),
+            format!("buffer {i} declares {declared} bytes; the limit is {} (max_buffer_bytes)", limits.max_buffer_bytes.min(limits.max_file_bytes)),
         ));
     }
     let data: Cow<'a, [u8]> = match buffer.source() {
@@ -445,7 +456,15 @@ fn load_buffer<'a>(
                 .map_err(|e| DecodeError::new(ErrorKind::Syntax, format!("buffer {i}: bad base64 data URI: {e}")))?;
             Cow::Owned(decoded.0)
         }
-        gltf::buffer::Source::Uri(uri) => Cow::Owned(read_external(i, uri, base, limits)?),
+        gltf::buffer::Source::Uri(uri) => match base {
+            Some(base) => Cow::Owned(read_external(i, uri, base, limits)?),
+            None => {
+                return Err(DecodeError::new(
+                    ErrorKind::Unsupported,
+                    format!("buffer {i}: external file {uri:?} of a glTF inside an archive is not read; embed the buffers or pack the file as GLB"),
+                ))
+            }
+        },
     };
     if (data.len() as u64) < declared {
         return Err(DecodeError::new(
@@ -529,6 +548,12 @@ fn read_accessor(
         ));
     }
     let count = acc.count();
+    if count as u64 > limits.max_accessor_count {
+        return Err(DecodeError::new(
+            ErrorKind::Limit,
+            format!("{what}: accessor {index} declares {count} elements; the limit is {} (max_accessor_count)", limits.max_accessor_count),
+        ));
+    }
     let values = (count as u64).saturating_mul(dims as u64);
     if values > limits.max_values {
         return Err(DecodeError::new(

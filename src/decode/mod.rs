@@ -68,6 +68,10 @@ pub enum ErrorKind {
     NoAnimation,
     /// The file holds no skin (skeleton) the animation drives.
     NoSkeleton,
+    /// An archive member's name leaves the archive (`../`, absolute): not read.
+    UnsafePath,
+    /// An archive (or one of its members) is damaged.
+    CorruptArchive,
 }
 
 impl ErrorKind {
@@ -83,6 +87,8 @@ impl ErrorKind {
             ErrorKind::Unsupported => "unsupported",
             ErrorKind::NoAnimation => "no_animation",
             ErrorKind::NoSkeleton => "no_skeleton",
+            ErrorKind::UnsafePath => "unsafe_path",
+            ErrorKind::CorruptArchive => "corrupt_archive",
         }
     }
 }
@@ -141,5 +147,14 @@ pub fn decode(format: Format, bytes: &[u8], path: &Path, options: &DecodeOptions
     match format {
         Format::Bvh => bvh::decode(bytes, &options.limits).map(|t| vec![t]),
         Format::Gltf => gltf::decode(bytes, path, options),
+    }
+}
+
+/// Decodes bytes that are not a file of their own (an archive member): as [`decode`], but a glTF
+/// must carry its buffers.
+pub fn decode_member(format: Format, bytes: &[u8], options: &DecodeOptions) -> Result<Vec<Take>, DecodeError> {
+    match format {
+        Format::Bvh => bvh::decode(bytes, &options.limits).map(|t| vec![t]),
+        Format::Gltf => gltf::decode_in_memory(bytes, options),
     }
 }

@@ -41,6 +41,7 @@ pub mod graph;
 pub mod morphable;
 pub mod node_map;
 pub mod picture;
+pub mod report;
 pub mod spline;
 pub mod takes;
 

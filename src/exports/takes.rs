@@ -48,14 +48,20 @@ pub fn load_file(infos: &[&SequenceInfo], joint_maps: &HashMap<String, [usize; C
     let path = first.source_path.as_str();
     let problem = |stage: &str, message: String| Problem { path: path.to_string(), stage: stage.to_string(), message };
     let format = Format::from_path(Path::new(path)).ok_or_else(|| problem("read", "not a .bvh, .gltf or .glb path".into()))?;
-    let bytes = std::fs::read(path).map_err(|e| problem("read", format!("{e} (source paths are relative to where `motionlake index` ran)")))?;
+    let member = path.contains("!/");
+    let bytes = if member {
+        crate::archive::read_member(path, &crate::archive::ArchiveLimits::default()).map_err(|e| problem("read", e))?
+    } else {
+        std::fs::read(path).map_err(|e| problem("read", format!("{e} (source paths are relative to where `motionlake index` ran)")))?
+    };
     let hash = blake3::hash(&bytes).to_hex().to_string();
     if !first.content_hash.is_empty() && first.content_hash != hash {
         return Err(problem("read", "the file changed since it was indexed; run `motionlake index` again first".into()));
     }
     let options = DecodeOptions { gltf_fps: if first.fps > 0.0 { first.fps } else { DecodeOptions::default().gltf_fps }, ..DecodeOptions::default() };
     // Options, so each take moves out once instead of being copied.
-    let mut takes: Vec<Option<Take>> = decode::decode(format, &bytes, Path::new(path), &options).map_err(|e| problem("decode", e.to_string()))?.into_iter().map(Some).collect();
+    let decoded = if member { decode::decode_member(format, &bytes, &options) } else { decode::decode(format, &bytes, Path::new(path), &options) };
+    let mut takes: Vec<Option<Take>> = decoded.map_err(|e| problem("decode", e.to_string()))?.into_iter().map(Some).collect();
     let mut out = Vec::new();
     for info in infos {
         let Some(take) = takes.iter_mut().find(|t| t.as_ref().is_some_and(|t| t.clip == info.clip)).and_then(Option::take) else {

@@ -123,15 +123,22 @@ impl Canvas {
     /// Writes the canvas as an 8-bit RGB PNG.
     pub fn write_png(&self, path: &Path) -> Result<(), LabelError> {
         let io = |e: String| LabelError::Io { path: path.to_path_buf(), message: e };
-        let w = u32::try_from(self.width).map_err(|_| io("image too wide".into()))?;
-        let h = u32::try_from(self.height).map_err(|_| io("image too tall".into()))?;
-        let file = std::fs::File::create(path).map_err(|e| io(e.to_string()))?;
-        let mut encoder = png::Encoder::new(std::io::BufWriter::new(file), w.max(1), h.max(1));
+        let bytes = self.png_bytes().map_err(io)?;
+        std::fs::write(path, bytes).map_err(|e| io(e.to_string()))
+    }
+
+    /// The canvas encoded as an 8-bit RGB PNG in memory.
+    pub fn png_bytes(&self) -> Result<Vec<u8>, String> {
+        let w = u32::try_from(self.width).map_err(|_| "image too wide".to_string())?;
+        let h = u32::try_from(self.height).map_err(|_| "image too tall".to_string())?;
+        let mut out = Vec::new();
+        let mut encoder = png::Encoder::new(&mut out, w.max(1), h.max(1));
         encoder.set_color(png::ColorType::Rgb);
         encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().map_err(|e| io(e.to_string()))?;
-        writer.write_image_data(&self.data).map_err(|e| io(e.to_string()))?;
-        writer.finish().map_err(|e| io(e.to_string()))
+        let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
+        writer.write_image_data(&self.data).map_err(|e| e.to_string())?;
+        writer.finish().map_err(|e| e.to_string())?;
+        Ok(out)
     }
 }
 

@@ -3,20 +3,27 @@
 //! Layout (the contract other tools rely on):
 //! ```text
 //! DIR/<table>/*.parquet                      every table, readable by glob (DuckDB, pyarrow, polars)
-//! DIR/<table>  ->  .lake/snapshots/<run>/<table>   each table directory is a symlink to a snapshot
-//! DIR/.lake/CURRENT                          the run id of the last published snapshot
+//! DIR/<table>  ->  .lake/current/<table>     each table directory is a symlink into the current snapshot
+//! DIR/.lake/current  ->  snapshots/<run>     the one pointer a publication swaps
+//! DIR/.lake/CURRENT                          the run id of the last published snapshot (for people)
+//! DIR/.lake/lock                             held (flock) by the one process writing a snapshot
 //! ```
-//! A run writes its part files into a fresh snapshot directory nobody reads yet, each file under a
-//! temporary name renamed when complete. Publishing swaps each table's symlink with one `rename`,
-//! which is atomic: a reader sees the old table or the new one, never half of either. A crash
-//! before the swap leaves the previous lake untouched; the orphaned snapshot is removed by the
-//! next run.
+//! A snapshot is a complete version of the lake: every table, new part files written by its run
+//! and the untouched ones hard-linked from the previous snapshot. A run writes into a fresh
+//! snapshot directory nobody reads yet, each file under a temporary name renamed when complete.
+//! Publishing swaps `.lake/current` with one `rename`, which is atomic: a reader sees the whole old
+//! lake or the whole new one, never half a run. A crash before the swap leaves the previous lake
+//! untouched; the orphaned snapshot is removed by the next run. Writers take `.lake/lock` from the
+//! start of a snapshot to its publication, so two writers cannot lose each other's tables; the
+//! kernel drops the lock of a killed process.
 //!
 //! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
 //! (zstd) plus the published symlinks.
 
 pub mod compact;
+pub mod manifest;
 pub mod read;
+pub mod retract;
 pub mod runs;
 pub mod schema;
 pub mod tables;
@@ -71,6 +78,9 @@ pub enum LakeError {
         /// What is wrong.
         message: String,
     },
+    /// This process already writes a snapshot of this lake (a bug: it would wait for itself).
+    #[error("{0} is already being written by this process")]
+    Nested(PathBuf),
     /// A batch does not match the table's schema (a bug, reported instead of writing bad files).
     #[error("batch for table '{table}' does not match schemas/{table}.toml")]
     SchemaMismatch {
@@ -134,6 +144,9 @@ impl Lake {
     }
 
     /// Starts a snapshot for `run_id` that will replace `tables` when published.
+    ///
+    /// Waits for the lake's write lock. Every other published table is carried into the snapshot
+    /// unchanged; `tables` start empty (callers carry over what they keep).
     pub fn begin_snapshot(&self, run_id: &str, tables: &[&str]) -> Result<Snapshot, LakeError> {
         for table in tables {
             let link = self.table_dir(table);
@@ -143,26 +156,58 @@ impl Lake {
                 }
             }
         }
+        let lock = LakeLock::acquire(&self.root)?;
         let dir = self.root.join(META_DIR).join("snapshots").join(run_id);
         fs::create_dir_all(&dir).map_err(io_err("creating", &dir))?;
         let marker = dir.join(INCOMPLETE);
         fs::write(&marker, std::process::id().to_string()).map_err(io_err("writing", &marker))?;
+        let mut all: Vec<String> = tables.iter().map(|t| t.to_string()).collect();
         for table in tables {
             let t = dir.join(table);
             fs::create_dir_all(&t).map_err(io_err("creating", &t))?;
         }
-        Ok(Snapshot {
-            lake: self.clone(),
-            run_id: run_id.to_string(),
-            dir,
-            tables: tables.iter().map(|t| t.to_string()).collect(),
-        })
+        let snapshot = Snapshot { lake: self.clone(), run_id: run_id.to_string(), dir, tables: Vec::new(), _lock: lock };
+        for table in self.published_tables()? {
+            if tables.contains(&table.as_str()) {
+                continue;
+            }
+            let t = snapshot.dir.join(&table);
+            fs::create_dir_all(&t).map_err(io_err("creating", &t))?;
+            snapshot.carry_over(&table, &self.table_files(&table)?)?;
+            all.push(table);
+        }
+        Ok(Snapshot { tables: all, ..snapshot })
+    }
+
+    /// Names of the tables currently published (table links that resolve), sorted.
+    pub fn published_tables(&self) -> Result<Vec<String>, LakeError> {
+        let mut names = Vec::new();
+        for entry in fs::read_dir(&self.root).map_err(io_err("listing", &self.root))?.flatten() {
+            let path = entry.path();
+            let is_link = fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_symlink());
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if is_link && !name.starts_with('.') && path.is_dir() {
+                names.push(name);
+            }
+        }
+        names.sort();
+        Ok(names)
+    }
+
+    /// The run id of the published snapshot, if any.
+    pub fn current_run(&self) -> Option<String> {
+        let target = fs::read_link(self.root.join(META_DIR).join(CURRENT_LINK)).ok()?;
+        target.file_name().map(|n| n.to_string_lossy().into_owned())
     }
 
     /// Removes snapshots no table links to, skipping those a live process is still writing.
     pub fn collect_garbage(&self) -> Result<usize, LakeError> {
         let snapshots = self.root.join(META_DIR).join("snapshots");
         let mut live = std::collections::HashSet::new();
+        if let Some(run) = self.current_run() {
+            live.insert(std::ffi::OsString::from(run));
+        }
+        // Table links of lakes written before `.lake/current` existed point into a snapshot directly.
         for entry in fs::read_dir(&self.root).map_err(io_err("listing", &self.root))?.flatten() {
             if let Ok(target) = fs::read_link(entry.path()) {
                 if let Some(run) = target.parent().and_then(|p| p.file_name()) {
@@ -201,13 +246,70 @@ pub(crate) fn file_batches(path: &Path) -> Result<impl Iterator<Item = Result<Re
     Ok(reader.map(move |batch| batch.map_err(|e| LakeError::Parquet { path: path.to_path_buf(), source: e.into() })))
 }
 
-/// A set of tables being written by one run, invisible until [`Snapshot::publish`].
+/// The link that names the published snapshot.
+const CURRENT_LINK: &str = "current";
+
+/// Lake roots this process holds the write lock of (flock would make a nested writer wait forever).
+static LOCKED_HERE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// The lake's write lock: an exclusive `flock` on `.lake/lock`, released on drop or process death.
+#[derive(Debug)]
+struct LakeLock {
+    file: File,
+    key: PathBuf,
+}
+
+impl LakeLock {
+    fn acquire(root: &Path) -> Result<LakeLock, LakeError> {
+        use std::os::fd::AsRawFd;
+        let path = root.join(META_DIR).join("lock");
+        let key = fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf());
+        {
+            let mut held = LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner());
+            if held.contains(&key) {
+                return Err(LakeError::Nested(root.to_path_buf()));
+            }
+            held.push(key.clone());
+        }
+        let release = |key: &PathBuf| LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner()).retain(|k| k != key);
+        let file = match fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path) {
+            Ok(f) => f,
+            Err(e) => {
+                release(&key);
+                return Err(LakeError::Io { op: "opening", path, source: e });
+            }
+        };
+        // SAFETY: flock on a descriptor this function owns; it blocks until the lock is free.
+        loop {
+            let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) };
+            if rc == 0 {
+                break;
+            }
+            let err = io::Error::last_os_error();
+            if err.kind() != io::ErrorKind::Interrupted {
+                release(&key);
+                return Err(LakeError::Io { op: "locking", path, source: err });
+            }
+        }
+        Ok(LakeLock { file, key })
+    }
+}
+
+impl Drop for LakeLock {
+    fn drop(&mut self) {
+        let _ = &self.file; // closing the descriptor releases the flock
+        LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner()).retain(|k| k != &self.key);
+    }
+}
+
+/// A version of the whole lake being written by one run, invisible until [`Snapshot::publish`].
 #[derive(Debug)]
 pub struct Snapshot {
     lake: Lake,
     run_id: String,
     dir: PathBuf,
     tables: Vec<String>,
+    _lock: LakeLock,
 }
 
 impl Snapshot {
@@ -238,7 +340,12 @@ impl Snapshot {
         Ok(())
     }
 
-    /// Makes every table of this snapshot visible, one atomic rename per table, then drops old snapshots.
+    /// The directory the snapshot writes `table` into.
+    pub fn table_dir(&self, table: &str) -> PathBuf {
+        self.dir.join(table)
+    }
+
+    /// Makes the whole snapshot visible with one atomic rename of `.lake/current`, then drops old snapshots.
     pub fn publish(self) -> Result<(), LakeError> {
         sync_dir(&self.dir)?;
         for table in &self.tables {
@@ -246,16 +353,27 @@ impl Snapshot {
         }
         let marker = self.dir.join(INCOMPLETE);
         fs::remove_file(&marker).map_err(io_err("removing", &marker))?;
+        let meta = self.lake.root.join(META_DIR);
+        let tmp = meta.join(format!(".current.{}.link", self.run_id));
+        let _ = fs::remove_file(&tmp);
+        std::os::unix::fs::symlink(Path::new("snapshots").join(&self.run_id), &tmp).map_err(io_err("linking", &tmp))?;
+        let current = meta.join(CURRENT_LINK);
+        fs::rename(&tmp, &current).map_err(io_err("publishing", &current))?;
+        // Table links are stable (they go through `current`); only new tables, and lakes from
+        // before `current` existed, need theirs made.
         for table in &self.tables {
-            let target = Path::new(META_DIR).join("snapshots").join(&self.run_id).join(table);
+            let target = Path::new(META_DIR).join(CURRENT_LINK).join(table);
+            let link = self.lake.table_dir(table);
+            if fs::read_link(&link).is_ok_and(|t| t == target) {
+                continue;
+            }
             let tmp = self.lake.root.join(format!(".{table}.{}.link", self.run_id));
             let _ = fs::remove_file(&tmp);
             std::os::unix::fs::symlink(&target, &tmp).map_err(io_err("linking", &tmp))?;
-            let link = self.lake.table_dir(table);
             fs::rename(&tmp, &link).map_err(io_err("publishing", &link))?;
         }
-        let current = self.lake.root.join(META_DIR).join("CURRENT");
-        write_atomic(&current, self.run_id.as_bytes())?;
+        write_atomic(&meta.join("CURRENT"), self.run_id.as_bytes())?;
+        sync_dir(&meta)?;
         sync_dir(&self.lake.root)?;
         self.lake.collect_garbage()?;
         Ok(())
@@ -338,6 +456,12 @@ impl PartWriter {
             rows: 0,
             props: writer_properties(schema),
         }
+    }
+
+    /// A writer of part files `part-<prefix>-NNNNN.parquet` into `dir`, which must exist: for
+    /// staging areas outside a snapshot (a shard's), whose files a commit links in later.
+    pub fn create(schema: &TableSchema, dir: PathBuf, prefix: &str) -> PartWriter {
+        PartWriter::new(schema, dir, prefix.to_string())
     }
 
     /// The Arrow schema batches must have.

@@ -39,19 +39,29 @@ fn bad(table: &str, what: &str) -> LakeError {
     LakeError::Corrupt { table: table.to_string(), message: what.to_string() }
 }
 
-fn column<'a, T: 'static>(batch: &'a RecordBatch, table: &str, name: &str) -> Result<&'a T, LakeError> {
+pub(crate) fn column<'a, T: 'static>(batch: &'a RecordBatch, table: &str, name: &str) -> Result<&'a T, LakeError> {
     batch
         .column_by_name(name)
         .and_then(|c| c.as_any().downcast_ref::<T>())
         .ok_or_else(|| bad(table, &format!("column '{name}' is missing or has the wrong type")))
 }
 
-fn text(a: &StringArray, i: usize) -> String {
+pub(crate) fn text(a: &StringArray, i: usize) -> String {
     if a.is_valid(i) {
         a.value(i).to_string()
     } else {
         String::new()
     }
+}
+
+/// The ids in the `skeletons` table.
+pub fn skeleton_ids(lake: &Lake) -> Result<HashSet<String>, LakeError> {
+    let mut out = HashSet::new();
+    for b in lake.read_table("skeletons")? {
+        let ids = column::<StringArray>(&b, "skeletons", "skeleton_id")?;
+        out.extend((0..b.num_rows()).map(|i| text(ids, i)));
+    }
+    Ok(out)
 }
 
 /// Every take in the lake by `sequence_id`.

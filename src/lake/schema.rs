@@ -22,6 +22,7 @@ pub const SCHEMA_FILES: &[(&str, &str)] = &[
     ("graph_edges", include_str!("../../schemas/graph_edges.toml")),
     ("graph_clips", include_str!("../../schemas/graph_clips.toml")),
     ("runs", include_str!("../../schemas/runs.toml")),
+    ("manifest", include_str!("../../schemas/manifest.toml")),
 ];
 
 /// One table as described by its schema file.

@@ -55,7 +55,7 @@ pub fn ort_lib_or_skip() -> Option<PathBuf> {
 }
 
 /// Columns that name the run rather than describe the data.
-pub const RUN_COLUMNS: [&str; 1] = ["run_id"];
+pub const RUN_COLUMNS: [&str; 2] = ["run_id", "last_run"];
 
 /// One value as text, for [`sorted_rows`].
 pub fn cell(a: &ArrayRef, i: usize) -> String {
@@ -105,5 +105,50 @@ pub fn sorted_rows(lake: &motionlake::lake::Lake, table: &str) -> Vec<String> {
     }
     rows.sort();
     rows
+}
+
+
+/// The motionlake binary.
+pub fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_motionlake"))
+}
+
+/// A path as a TOML string value ('/'-separated).
+pub fn toml_path(p: &Path) -> String {
+    p.display().to_string().replace('\\', "/")
+}
+
+/// Runs a pipeline like pipelines/sample.toml (index `roots`, auto-labels, the sample model's
+/// segments, the graph into `dir/graph`) into `dir/lake`, and returns the lake directory.
+pub fn run_sample_pipeline(dir: &Path, roots: &[PathBuf], ort: &Path) -> PathBuf {
+    let (lake, graph) = (dir.join("lake"), dir.join("graph"));
+    let model = sample_data().join("models/dtfcn-sample.onnx");
+    let roots: Vec<String> = roots.iter().map(|r| format!("\"{}\"", toml_path(r))).collect();
+    let pipeline = dir.join("pipeline.toml");
+    let text = format!(
+        "lake = \"{}\"\n[index]\nroots = [{}]\n[labels]\n[segment]\nmodel = \"{}\"\n[graph]\noutput = \"{}\"\nmin_frames = 10\n",
+        toml_path(&lake),
+        roots.join(", "),
+        toml_path(&model),
+        toml_path(&graph)
+    );
+    std::fs::write(&pipeline, text).unwrap();
+    let out = bin().arg("run").arg(&pipeline).args(["--quiet", "--ort-lib"]).arg(ort).output().unwrap();
+    assert!(out.status.success(), "pipeline failed: {}", String::from_utf8_lossy(&out.stderr));
+    lake
+}
+
+/// Tables whose rows must equal a clean run's.
+pub const COMPARED: [&str; 6] = ["sequences", "skeletons", "frames", "motion_images", "joint_maps", "manifest"];
+
+pub fn assert_same_lake(got: &motionlake::lake::Lake, want: &motionlake::lake::Lake, what: &str) {
+    for table in COMPARED {
+        let (g, w) = (sorted_rows(got, table), sorted_rows(want, table));
+        assert!(!w.is_empty(), "{table} is empty in the clean lake");
+        assert_eq!(g.len(), w.len(), "{what}: {table} has {} rows, a clean run {}", g.len(), w.len());
+        if let Some(k) = (0..g.len()).find(|&k| g[k] != w[k]) {
+            panic!("{what}: {table} differs from a clean run\n  got:   {:.300}\n  clean: {:.300}", g[k], w[k]);
+        }
+    }
 }
 

@@ -1,0 +1,305 @@
+//! `motionlake query --lake DIR "SQL"`
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Args, ValueEnum};
+use motionlake::lake::schema::{TableSchema, SCHEMA_FILES};
+use motionlake::lake::Lake;
+use polars::prelude::{AnyValue, CsvWriter, DataFrame, DataType, Field, IntoLazy, JsonFormat, JsonWriter, LazyFrame, ParquetWriter, PlRefPath, PolarsError, ScanArgsParquet, Schema, SerWriter};
+use polars::sql::SQLContext;
+
+use super::EXIT_FATAL;
+
+/// Answer a question about the lake in SQL
+///
+/// Every published table is registered under its own name (sequences, frames, motion_images,
+/// joint_maps, skeletons, manifest, labels, segments, frame_predictions, graph_nodes,
+/// graph_edges, graph_clips, runs), read lazily from the current snapshot, so only the columns
+/// and row groups the query needs are read. The dialect is polars' SQL: SELECT with joins,
+/// GROUP BY, window functions, CTEs and the usual functions. Columns are documented in
+/// schemas/<table>.toml.
+///
+/// Output: an aligned table on the terminal (default), or CSV, JSON, newline-delimited JSON or
+/// Parquet with --format; -o writes a file instead (atomically: the file appears complete).
+///
+/// Exit status: 0 on success, 2 when the query is wrong (the message names the unknown table
+/// or column and lists what exists) or the lake cannot be read.
+///
+/// Examples:
+///
+///   motionlake query --lake lake "SELECT primitive, count(*) AS n FROM segments GROUP BY primitive ORDER BY n DESC"
+///
+///   motionlake query --lake lake --format csv -o takes.csv "SELECT source_path, frame_count, fps FROM sequences"
+///
+///   motionlake query --lake lake --tables
+#[derive(Debug, Args)]
+#[command(verbatim_doc_comment)]
+pub struct QueryArgs {
+    /// The lake to query.
+    #[arg(long, value_name = "DIR")]
+    pub lake: PathBuf,
+
+    /// The SQL statement.
+    #[arg(value_name = "SQL", required_unless_present = "tables")]
+    pub sql: Option<String>,
+
+    /// Output format.
+    #[arg(long, short = 'f', value_enum, default_value = "table")]
+    pub format: OutputFormat,
+
+    /// Write the result to FILE instead of standard output (required for parquet).
+    #[arg(long, short = 'o', value_name = "FILE")]
+    pub output: Option<PathBuf>,
+
+    /// Rows the aligned table shows at most (0 shows all); other formats write every row.
+    #[arg(long, value_name = "N", default_value_t = 50)]
+    pub max_rows: usize,
+
+    /// List the tables, their row counts and columns, and exit.
+    #[arg(long)]
+    pub tables: bool,
+}
+
+/// `--format` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum OutputFormat {
+    /// Columns aligned for reading on a terminal.
+    Table,
+    /// Comma-separated values with a header row.
+    Csv,
+    /// One JSON array of row objects.
+    Json,
+    /// One JSON object per line.
+    Ndjson,
+    /// A Parquet file (needs -o).
+    Parquet,
+}
+
+/// Polars' type for a schema file's column type.
+fn polars_type(spelling: &str) -> Option<DataType> {
+    Some(match spelling {
+        "utf8" => DataType::String,
+        "bool" => DataType::Boolean,
+        "int32" => DataType::Int32,
+        "int64" => DataType::Int64,
+        "float32" => DataType::Float32,
+        "float64" => DataType::Float64,
+        "binary" => DataType::Binary,
+        s => DataType::List(Box::new(polars_type(s.strip_prefix("list<")?.strip_suffix('>')?)?)),
+    })
+}
+
+/// An empty frame with the table's columns, for a table that has no part files yet.
+fn empty_table(name: &str) -> Option<LazyFrame> {
+    let schema = TableSchema::load(name).ok()?;
+    let fields = schema.columns.iter().map(|c| Some(Field::new(c.name.as_str().into(), polars_type(&c.type_name)?))).collect::<Option<Vec<_>>>()?;
+    Some(DataFrame::empty_with_schema(&Schema::from_iter(fields)).lazy())
+}
+
+/// Registers every table of the lake's current snapshot; returns the names.
+fn register(lake: &Lake, ctx: &mut SQLContext) -> anyhow::Result<Vec<String>> {
+    let mut names: Vec<String> = lake.published_tables()?;
+    for (name, _) in SCHEMA_FILES {
+        if !names.iter().any(|n| n == name) {
+            names.push(name.to_string());
+        }
+    }
+    names.sort();
+    let mut registered = Vec::new();
+    for name in names {
+        let files = lake.table_files(&name)?;
+        let frame = if files.is_empty() {
+            match empty_table(&name) {
+                Some(f) => f,
+                None => continue,
+            }
+        } else {
+            let paths: Vec<PlRefPath> = files.iter().map(|p| PlRefPath::new(p.to_string_lossy().as_ref())).collect();
+            let args = ScanArgsParquet { glob: false, ..ScanArgsParquet::default() };
+            LazyFrame::scan_parquet_files(paths.into(), args).with_context(|| format!("reading table {name}"))?
+        };
+        ctx.register(&name, frame);
+        registered.push(name);
+    }
+    Ok(registered)
+}
+
+/// One cell as text for the aligned table.
+fn cell(v: &AnyValue) -> String {
+    match v {
+        AnyValue::Null => "null".into(),
+        AnyValue::String(s) => s.to_string(),
+        AnyValue::StringOwned(s) => s.to_string(),
+        AnyValue::Float64(x) => float(*x),
+        AnyValue::Float32(x) => float(f64::from(*x)),
+        AnyValue::Binary(b) => format!("<{} bytes>", b.len()),
+        AnyValue::BinaryOwned(b) => format!("<{} bytes>", b.len()),
+        other => other.to_string(),
+    }
+}
+
+fn float(x: f64) -> String {
+    if x.is_finite() && x != 0.0 && (x.abs() < 1e-4 || x.abs() >= 1e12) {
+        format!("{x:.4e}")
+    } else {
+        let s = format!("{x:.4}");
+        let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
+        if s == "-0" { "0".into() } else { s }
+    }
+}
+
+fn numeric(dtype: &DataType) -> bool {
+    dtype.is_primitive_numeric()
+}
+
+/// Writes `df` as an aligned table: a header, a rule, right-aligned numbers, at most `max_rows` rows.
+fn write_table(df: &DataFrame, max_rows: usize, out: &mut dyn Write) -> anyhow::Result<()> {
+    const MAX_CELL: usize = 60;
+    let shown = if max_rows == 0 { df.height() } else { df.height().min(max_rows) };
+    let columns = df.columns();
+    let mut grid: Vec<Vec<String>> = Vec::new();
+    for column in columns {
+        let series = column.as_materialized_series();
+        let mut cells = vec![column.name().to_string()];
+        for i in 0..shown {
+            let mut text = cell(&series.get(i)?);
+            if text.chars().count() > MAX_CELL {
+                text = text.chars().take(MAX_CELL - 1).collect::<String>() + "…";
+            }
+            cells.push(text);
+        }
+        grid.push(cells);
+    }
+    let widths: Vec<usize> = grid.iter().map(|c| c.iter().map(|s| s.chars().count()).max().unwrap_or(0)).collect();
+    let right: Vec<bool> = columns.iter().map(|c| numeric(c.dtype())).collect();
+    for row in 0..=shown {
+        let mut line = String::new();
+        for (c, cells) in grid.iter().enumerate() {
+            let pad = widths[c] - cells[row].chars().count();
+            if c > 0 {
+                line.push_str("  ");
+            }
+            if right[c] {
+                line.push_str(&" ".repeat(pad));
+                line.push_str(&cells[row]);
+            } else {
+                line.push_str(&cells[row]);
+                if c + 1 < grid.len() {
+                    line.push_str(&" ".repeat(pad));
+                }
+            }
+        }
+        writeln!(out, "{line}")?;
+        if row == 0 {
+            let rule: Vec<String> = widths.iter().map(|w| "─".repeat(*w)).collect();
+            writeln!(out, "{}", rule.join("  "))?;
+        }
+    }
+    let more = df.height() - shown;
+    if more > 0 {
+        writeln!(out, "… {more} more rows ({} in all; --max-rows 0 shows all, --format csv writes all)", df.height())?;
+    } else {
+        writeln!(out, "({} row{})", df.height(), if df.height() == 1 { "" } else { "s" })?;
+    }
+    Ok(())
+}
+
+fn write_result(df: &mut DataFrame, format: OutputFormat, max_rows: usize, out: &mut dyn Write) -> anyhow::Result<()> {
+    match format {
+        OutputFormat::Table => write_table(df, max_rows, out)?,
+        OutputFormat::Csv => CsvWriter::new(out).include_header(true).finish(df).context("writing CSV (list columns cannot be CSV; use --format json or parquet)")?,
+        OutputFormat::Json => JsonWriter::new(out).with_json_format(JsonFormat::Json).finish(df).context("writing JSON")?,
+        OutputFormat::Ndjson => JsonWriter::new(out).with_json_format(JsonFormat::JsonLines).finish(df).context("writing JSON lines")?,
+        OutputFormat::Parquet => {
+            ParquetWriter::new(out).finish(df).context("writing Parquet")?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes through a temporary file renamed into place, so a failed query leaves no half file.
+fn write_file(path: &Path, df: &mut DataFrame, format: OutputFormat, max_rows: usize) -> anyhow::Result<()> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "out".into());
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let result = (|| -> anyhow::Result<()> {
+        let mut file = std::io::BufWriter::new(std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?);
+        write_result(df, format, max_rows, &mut file)?;
+        file.into_inner().map_err(|e| e.into_error())?.sync_all()?;
+        std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// The lake's tables, their row counts and columns.
+fn list_tables(lake: &Lake, ctx: &mut SQLContext, names: &[String]) -> anyhow::Result<()> {
+    let _ = lake;
+    println!("{:<18} {:>12}  columns", "table", "rows");
+    for name in names {
+        let lf = ctx.execute(&format!("SELECT count(*) AS n FROM \"{name}\""))?;
+        let n = lf.collect()?.column("n")?.get(0)?.extract::<u64>().unwrap_or(0);
+        let schema = ctx.execute(&format!("SELECT * FROM \"{name}\" LIMIT 0"))?.collect()?;
+        let cols: Vec<String> = schema.get_column_names().iter().map(|c| c.to_string()).collect();
+        println!("{name:<18} {n:>12}  {}", cols.join(", "));
+    }
+    Ok(())
+}
+
+/// Runs `motionlake query`.
+pub fn run(args: QueryArgs) -> anyhow::Result<ExitCode> {
+    if !args.lake.join(motionlake::lake::META_DIR).is_dir() {
+        eprintln!("motionlake: error: {} is not a motionlake lake (no {} directory); make one with `motionlake index`", args.lake.display(), motionlake::lake::META_DIR);
+        return Ok(ExitCode::from(EXIT_FATAL));
+    }
+    if args.format == OutputFormat::Parquet && args.output.is_none() {
+        eprintln!("motionlake: error: --format parquet needs -o FILE");
+        return Ok(ExitCode::from(EXIT_FATAL));
+    }
+    let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
+    let mut ctx = SQLContext::new();
+    let names = register(&lake, &mut ctx)?;
+    if args.tables {
+        list_tables(&lake, &mut ctx, &names)?;
+        return Ok(ExitCode::SUCCESS);
+    }
+    let sql = args.sql.as_deref().unwrap_or_default();
+    let result = ctx.execute(sql).and_then(|lf| lf.collect());
+    let mut df = match result {
+        Ok(df) => df,
+        Err(e) => {
+            eprintln!("motionlake: error: {}", explain(&e, &names));
+            return Ok(ExitCode::from(EXIT_FATAL));
+        }
+    };
+    match &args.output {
+        Some(path) => write_file(path, &mut df, args.format, args.max_rows)?,
+        None => {
+            let stdout = std::io::stdout();
+            let mut out = std::io::BufWriter::new(stdout.lock());
+            write_result(&mut df, args.format, args.max_rows, &mut out)?;
+            if args.format == OutputFormat::Json {
+                writeln!(out)?;
+            }
+            out.flush()?;
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The polars error, plus what the user needs next: the tables there are, or where columns are documented.
+fn explain(e: &PolarsError, tables: &[String]) -> String {
+    let text = e.to_string();
+    let lower = text.to_lowercase();
+    if lower.contains("relation") || lower.contains("table") && lower.contains("not found") {
+        format!("{text}\n  tables in this lake: {}", tables.join(", "))
+    } else if lower.contains("not found") || lower.contains("column") {
+        format!("{text}\n  columns are listed by `motionlake query --tables` and described in schemas/<table>.toml")
+    } else {
+        text
+    }
+}
