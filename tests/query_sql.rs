@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Command;
 
-use arrow_array::{Array, Float32Array, Float64Array, Int32Array, Int64Array, StringArray};
+use arrow_array::{Array, Float32Array, Float64Array, Int32Array, StringArray};
 use motionlake::lake::Lake;
 use serde_json::Value;
 
@@ -51,9 +51,9 @@ fn segments(lake: &Lake) -> Vec<Seg> {
         let s = |n: &str| b.column_by_name(n).unwrap().as_any().downcast_ref::<StringArray>().unwrap().clone();
         let (ids, models, prims) = (s("sequence_id"), s("model_id"), s("primitive"));
         let idx = b.column_by_name("segment_index").unwrap().as_any().downcast_ref::<Int32Array>().unwrap().clone();
-        let i64s = |n: &str| b.column_by_name(n).unwrap().as_any().downcast_ref::<Int64Array>().unwrap().clone();
+        let i32s = |n: &str| b.column_by_name(n).unwrap().as_any().downcast_ref::<Int32Array>().unwrap().clone();
         let f64s = |n: &str| b.column_by_name(n).unwrap().as_any().downcast_ref::<Float64Array>().unwrap().clone();
-        let (start, end, t0, t1) = (i64s("start_frame"), i64s("end_frame"), f64s("start_time"), f64s("end_time"));
+        let (start, end, t0, t1) = (i32s("start_frame"), i32s("end_frame"), f64s("start_time"), f64s("end_time"));
         let conf = b.column_by_name("confidence").unwrap().as_any().downcast_ref::<Float32Array>().unwrap().clone();
         for i in 0..b.num_rows() {
             out.push(Seg {
@@ -62,8 +62,8 @@ fn segments(lake: &Lake) -> Vec<Seg> {
                 model_id: models.value(i).to_string(),
                 index: idx.value(i),
                 primitive: prims.value(i).to_string(),
-                start: start.value(i),
-                end: end.value(i),
+                start: i64::from(start.value(i)),
+                end: i64::from(end.value(i)),
                 seconds: t1.value(i) - t0.value(i),
                 confidence: conf.value(i),
             });
