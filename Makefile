@@ -71,7 +71,10 @@ run: setup build
 	@echo "by take it scores 62 % frame accuracy, see docs/model.md)."
 	@echo "out/graph/: the motion graph of the model's segments (graph.svg, graph.json, segments.csv), the"
 	@echo "cut clips (mg/) and a DFKI Morphable Graphs package (motion_graph.zip); tables graph_nodes,"
-	@echo "graph_edges and graph_clips are in the lake. Try:"
+	@echo "graph_edges and graph_clips are in the lake. $(LAKE)/report.html is the run's report (open it in a browser)."
+	@echo "Ask the lake in SQL:"
+	@echo "  $(BIN) query --lake $(LAKE) \"SELECT primitive, count(*) AS segments FROM segments GROUP BY primitive ORDER BY segments DESC\""
+	@echo "or with DuckDB:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
 test: setup browser
