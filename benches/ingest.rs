@@ -50,7 +50,7 @@ fn main() {
     let bvh_files: Vec<Vec<u8>> = crawl
         .files
         .iter()
-        .filter(|f| f.format == motionlake::decode::Format::Bvh)
+        .filter(|f| f.kind == motionlake::crawl::SourceKind::Motion(motionlake::decode::Format::Bvh))
         .map(|f| std::fs::read(&f.path).expect("read"))
         .collect();
     let bvh_bytes: u64 = bvh_files.iter().map(|b| b.len() as u64).sum();

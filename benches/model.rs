@@ -117,9 +117,10 @@ fn main() {
     let tmp = tempfile::tempdir().expect("tmp");
     let map = motionlake::labels::vocab::LabelMap::builtin("mixed-10").expect("map");
     let settings = train::ImageSettings { height: 224, frame: "body".into(), scaling: "per_take".into(), dataset_ranges: None };
-    let card = train::model_card(&net, &map, &settings, serde_json::json!({"bench": true}));
+    let model: motionlake::model::Model = net.clone().into();
+    let card = train::model_card(&model, &map, &settings, serde_json::json!({"bench": true}));
     let path = tmp.path().join("bench.onnx");
-    std::fs::write(&path, onnx::export(&net, &card).expect("export")).expect("write");
+    std::fs::write(&path, onnx::export(&model, &card).expect("export")).expect("write");
     for t in [1, threads] {
         match SegmentModel::load(&path, None, t) {
             Ok(model) => {

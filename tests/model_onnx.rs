@@ -7,6 +7,8 @@
 
 mod common;
 
+use common::card_for;
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
@@ -20,7 +22,7 @@ use motionlake::model::card::CARD_FORMAT;
 use motionlake::model::dtfcn::image_input;
 use motionlake::model::onnx::{self, Attr, Dim, Proto};
 use motionlake::model::runtime::{self, InferenceOptions, SegmentModel};
-use motionlake::model::{Architecture, DtFcn, ModelCard};
+use motionlake::model::{Architecture, Model, ModelCard};
 
 /// The ONNX Runtime library, or None with a SKIP message (a failure under `make test`).
 fn ort_lib() -> Option<PathBuf> {
@@ -60,27 +62,11 @@ fn longest() -> &'static MotionImage {
     &images().iter().max_by_key(|(_, i)| i.frames).unwrap().1
 }
 
-fn card_for(arch: &Architecture) -> ModelCard {
-    ModelCard {
-        format: CARD_FORMAT.to_string(),
-        model_id: String::new(),
-        labels: (0..arch.classes).map(|c| format!("class{c}")).collect(),
-        label_map: "test-random".to_string(),
-        architecture: arch.clone(),
-        receptive_field: arch.receptive_field(),
-        canonical_joints: (0..19).map(|j| format!("joint{j}")).collect(),
-        image_frame: "body".to_string(),
-        image_scaling: "per_take".to_string(),
-        dataset_ranges: None,
-        training: serde_json::json!({ "note": "randomly initialized, untrained" }),
-        motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
-    }
-}
 
 /// Exports a random network of kernel width `w` into `dir`.
-fn export_random(dir: &Path, w: usize, seed: u64) -> (DtFcn, ModelCard, PathBuf) {
+fn export_random(dir: &Path, w: usize, seed: u64) -> (Model, ModelCard, PathBuf) {
     let arch = Architecture::thesis(w, 10);
-    let net = DtFcn::new(arch.clone(), seed).unwrap();
+    let net = Model::new(arch.clone(), seed).unwrap();
     let card = card_for(&arch);
     let bytes = onnx::export(&net, &card).unwrap();
     let path = dir.join(format!("dtfcn-w{w}.onnx"));
@@ -193,8 +179,8 @@ fn bad_models_are_clear_errors() {
     let Some(lib) = ort_lib() else { return };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    let arch = Architecture { width: 3, height: 224, filters: vec![4, 4], classes: 3 };
-    let net = DtFcn::new(arch.clone(), 1).unwrap();
+    let arch = Architecture { filters: vec![4, 4], ..Architecture::thesis(3, 3) };
+    let net = Model::new(arch.clone(), 1).unwrap();
     let card = card_for(&arch);
     let load = |name: &str, bytes: &[u8]| {
         let p = dir.join(name);
@@ -255,15 +241,15 @@ fn bad_models_are_clear_errors() {
 
 #[test]
 fn export_fills_and_records_the_card() {
-    let arch = Architecture { width: 3, height: 224, filters: vec![4, 4], classes: 3 };
-    let net = DtFcn::new(arch.clone(), 1).unwrap();
+    let arch = Architecture { filters: vec![4, 4], ..Architecture::thesis(3, 3) };
+    let net = Model::new(arch.clone(), 1).unwrap();
     let card = card_for(&arch);
     let a = onnx::export(&net, &card).unwrap();
     assert_eq!(a, onnx::export(&net, &card).unwrap(), "export is deterministic");
     let id = onnx::model_id(&net, &card).unwrap();
     assert_eq!(id.len(), 16);
     assert!(a.windows(id.len()).any(|w| w == id.as_bytes()), "the model id is in the file");
-    let other = DtFcn::new(arch.clone(), 2).unwrap();
+    let other = Model::new(arch.clone(), 2).unwrap();
     assert_ne!(id, onnx::model_id(&other, &card).unwrap());
     // A card for another shape is refused.
     let wrong = card_for(&Architecture { width: 5, ..arch });
@@ -337,7 +323,7 @@ fn throughput() {
     let image = MotionImage { height: src.height, frames, pixels };
     assert_eq!(image.pixels.len(), frames * n);
     model.predict(&image).unwrap(); // warm-up
-    let flops = net.architecture.flops_per_frame() as f64;
+    let flops = net.architecture().flops_per_frame() as f64;
     let mut best = f64::INFINITY;
     for _ in 0..5 {
         let t0 = Instant::now();

@@ -80,7 +80,7 @@ fn gradient_matches_finite_differences_on_the_exact_stack() {
         let mut total = 0.0;
         for (ex, x) in batch.iter().zip(&inputs) {
             let mut rng = take_rng(99, &ex.sequence_id);
-            let s = net.loss_and_gradient(x, ex.frames, &ex.targets, scale, Some((&mut rng, options.dropout)), grad).unwrap();
+            let s = net.loss_and_gradient(x, ex.frames, &ex.targets, scale, Some((&mut rng, options.dropout_for(&net.architecture))), grad).unwrap();
             total += s.loss_sum;
         }
         total * scale

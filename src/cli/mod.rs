@@ -30,8 +30,8 @@ pub const EXIT_FATAL: u8 = 2;
 /// world joint positions by forward kinematics and motion images, and writes tables (sequences,
 /// skeletons, frames, motion_images) that DuckDB, polars and pyarrow read by glob:
 /// DIR/<table>/*.parquet. It labels takes (imports, foot-contact auto-labels), trains the DT-FCN
-/// segmentation network, and segments every take into motion primitives through ONNX Runtime
-/// (tables frame_predictions and segments).
+/// segmentation network (or the networks the thesis compares it with), and segments every take
+/// into motion primitives through ONNX Runtime (tables frame_predictions and segments).
 ///
 /// A typical night: index → labels auto → train (once) → segment (or index --model) → graph;
 /// `motionlake run pipelines/nightly.toml` runs the whole chain from one file.

@@ -29,7 +29,8 @@ use super::index::{FrameArg, IndexArgs, ScalingArg};
 ///
 ///   [index]     crawl the roots and (re)write the lake (`motionlake index`)
 ///   [labels]    foot-contact auto-labels, source auto:contact-v1 (`motionlake labels auto`)
-///   [segment]   segment every take with a DT-FCN model (`motionlake segment`)
+///   [experiment] train and compare networks under label noise (`motionlake experiment`)
+///   [segment]   segment every take with a trained model (`motionlake segment`)
 ///   [graph]     the motion graph and its exports (`motionlake graph`)
 ///
 /// Only [index] is required; a stage whose table is absent is skipped. pipelines/README.md
@@ -90,6 +91,8 @@ pub struct Pipeline {
     pub index: IndexStage,
     /// `[labels]`.
     pub labels: Option<LabelsStage>,
+    /// `[experiment]`.
+    pub experiment: Option<motionlake::model::experiment::ExperimentSettings>,
     /// `[segment]`.
     pub segment: Option<SegmentStage>,
     /// `[graph]`.
@@ -212,6 +215,9 @@ pub fn load(path: &Path) -> anyhow::Result<Pipeline> {
     if let Some(s) = &pipeline.segment {
         files.push(("[segment] model", &s.model));
     }
+    if let Some(e) = &pipeline.experiment {
+        e.validate().map_err(|e| bad(format!("[experiment] {e}")))?;
+    }
     if let Some(g) = &pipeline.graph {
         files.extend(g.node_map.iter().map(|p| ("[graph] node_map", p.as_path())));
         if let Some(map) = &g.node_map {
@@ -264,7 +270,13 @@ impl StageLog {
 pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let p = load(&args.pipeline)?;
     if args.check {
-        let stages: Vec<&str> = [Some("index"), p.labels.as_ref().map(|_| "labels"), p.segment.as_ref().map(|_| "segment"), p.graph.as_ref().map(|_| "graph")]
+        let stages: Vec<&str> = [
+            Some("index"),
+            p.labels.as_ref().map(|_| "labels"),
+            p.experiment.as_ref().map(|_| "experiment"),
+            p.segment.as_ref().map(|_| "segment"),
+            p.graph.as_ref().map(|_| "graph"),
+        ]
             .into_iter()
             .flatten()
             .collect();
@@ -387,6 +399,15 @@ fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Stage
         println!("labels {}: {} takes labelled, {} skipped", s.source, s.takes.len(), s.skipped.len());
         stages.done(format!("{}: {} takes labelled, {} skipped", s.source, s.takes.len(), s.skipped.len()));
         row.takes_labelled = Some(s.takes.len() as u64);
+    }
+    if let Some(settings) = &p.experiment {
+        stages.begin("experiment");
+        let command = super::experiment::shell_line(&std::env::args().collect::<Vec<_>>());
+        let results = super::experiment::run_settings(&lake, settings, args.quiet, &command, None).context("the experiment")?;
+        let cells: usize = results.iter().map(|r| r.conditions.len()).sum();
+        let summary = format!("{} networks x {} conditions x {} folds ({} training runs)", results.len(), settings.conditions().len(), settings.folds, cells * settings.folds);
+        println!("experiment: {summary}{}", settings.output.as_ref().map_or(String::new(), |d| format!("; results in {}", d.join("comparison.md").display())));
+        stages.done(summary);
     }
     if let (Some(seg), Some(model)) = (&p.segment, &model) {
         stages.begin("segment");

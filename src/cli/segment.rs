@@ -9,7 +9,7 @@ use motionlake::lake::Lake;
 use motionlake::model::runtime::SegmentModel;
 use motionlake::segments::{self, SegmentOptions, SegmentSummary};
 
-/// Segment every take into motion primitives with a DT-FCN model (ONNX Runtime)
+/// Segment every take into motion primitives with a trained model (ONNX Runtime)
 ///
 /// Runs the model on the motion image of every mapped take it has not segmented yet and
 /// publishes two tables:
@@ -20,9 +20,11 @@ use motionlake::segments::{self, SegmentOptions, SegmentSummary};
 ///
 /// Rows carry the model's id (a content hash), so several models live side by side; a rerun
 /// with the same model skips what it already did (but redoes takes whose file changed since),
-/// and --force redoes everything; redone takes replace their rows, never add to them. Takes run whole (exact: NormReLU's max is over the whole take); takes longer
-/// than 65,536 frames run in chunks with a receptive-field halo in two passes, which gives the
-/// same numbers with bounded memory.
+/// and --force redoes everything; redone takes replace their rows, never add to them. Any model
+/// `motionlake train` writes works (DT-FCN, Dense-FFN, ED-TCN, DilatedTCN, Bi-LSTM): its input
+/// scaling is in the file. Takes run whole (exact: DT-FCN's NormReLU max is over the whole take);
+/// with a DT-FCN, takes longer than 65,536 frames run in chunks with a receptive-field halo in two
+/// passes, which gives the same numbers with bounded memory.
 ///
 /// ONNX Runtime is loaded from --ort-lib, else ORT_DYLIB_PATH, else the project's setup
 /// directory (`make setup` installs the onnxruntime==1.31.1 wheel there).

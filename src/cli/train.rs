@@ -12,25 +12,39 @@ use motionlake::labels::plot;
 use motionlake::labels::table::{SourceRef, LABELS_TABLE};
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
 use motionlake::lake::{write_atomic, Lake};
-use motionlake::model::dtfcn::Architecture;
 use motionlake::model::onnx;
+use motionlake::model::{ArchKind, Architecture, InputRange, Model};
 use motionlake::model::train::{self, EpochReport, Example, Holdout, TrainOptions};
 use serde::Deserialize;
 use serde_json::json;
 
-/// Train a DT-FCN on labelled takes and write it as an ONNX model
+/// Train a segmentation network on labelled takes and write it as an ONNX model
 ///
-/// Trains the dilated temporal fully-convolutional network of the thesis (ch. 7.4) on the motion
-/// images of every take that SOURCE labels, with the classes of --label-map:
+/// By default trains the dilated temporal fully-convolutional network of the thesis (ch. 7.4) on
+/// the motion images of every take that SOURCE labels, with the classes of --label-map:
 ///
 ///   conv H x w over the image, 64 filters          dilation 1
 ///   1-D convs of width w, 64/128/256/512 filters   dilations w, w^2, w^3, w^4
 ///   ReLU after each, NormReLU on the last, dropout 0.5 (training only), 1 x 1 conv, softmax
 ///
 /// w = 3 gives 663,562 parameters and a receptive field of 243 frames (w = 1: 225,290 / 1;
-/// w = 5: 1,101,834 / 3,125). Training uses whole takes (no windows), --batch takes per Adam
-/// step (1e-3, 0.9, 0.999), cross-entropy over the frames that have a class; unlabelled frames
-/// and frames labelled 'ignore' (e.g. masked boundaries from `labels corrupt`) carry no loss.
+/// w = 5: 1,101,834 / 3,125). --arch picks one of the networks the thesis compares it with
+/// (parameters for H = 224, 10 classes; docs/model.md has the details):
+///
+///   dtfcn       DT-FCN (above)                                    663,562   RF 243
+///   ffn         Dense-FFN, one frame: 672 -> 512 -> 512 -> C      612,362   RF 1
+///   edtcn       Lea et al.'s encoder-decoder TCN, kernel 25     1,613,770   RF 151
+///   dilatedtcn  Lea et al.'s causal dilated TCN, 4 x 6 blocks       388,874   RF 254
+///   bilstm      bidirectional LSTM, 64 units per direction        378,634   whole take
+///
+/// The benchmarks read their input scaled to [-1, 1], DT-FCN the bytes 0..255 (as in the
+/// thesis, §7.5.4); the scaling is stored in the model, so `segment` needs no flag.
+///
+/// Training uses whole takes (no windows), --batch takes per Adam step (1e-3, 0.9, 0.999),
+/// cross-entropy over the frames that have a class; unlabelled frames and frames labelled
+/// 'ignore' (e.g. masked boundaries from `labels corrupt`) carry no loss. --balance scores, each
+/// epoch, only as many random frames of each class as the rarest class has (thesis §5.2.2, the
+/// Dense-FFN's class-balanced training).
 ///
 /// Takes are held out by take, never by frame: --holdout F keeps a seeded fraction aside and
 /// reports its metrics every epoch; --folds K runs K-fold cross-validation first (each take is
@@ -42,7 +56,7 @@ use serde_json::json;
 ///
 /// Options can come from a TOML file (--config): keys are the long option names with '_' for
 /// '-' (lake, labels, label_map, output, width, filters, epochs, batch, learning_rate, dropout,
-/// seed, holdout, folds, sequence); options on the command line win.
+/// seed, holdout, folds, sequence, arch, input_range, balance); options on the command line win.
 ///
 /// Examples:
 ///
@@ -80,13 +94,29 @@ pub struct TrainArgs {
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 
-    /// Kernel width w of every hidden layer (odd) [default: 3].
+    /// Network family [default: dtfcn].
+    #[arg(long, value_name = "ARCH", value_enum)]
+    pub arch: Option<ArchKind>,
+
+    /// Kernel width: DT-FCN's w (odd), ED-TCN's (odd), DilatedTCN's [default: 3, 25, 2].
     #[arg(long, value_name = "W")]
     pub width: Option<usize>,
 
-    /// Filters per hidden layer, comma-separated [default: 64,64,128,256,512].
+    /// Layer sizes, comma-separated: DT-FCN filters per hidden layer, FFN hidden widths, ED-TCN
+    /// encoder filters, DilatedTCN filters, Bi-LSTM units [default: 64,64,128,256,512 | 512,512 |
+    /// 64,96 | 64 | 64].
     #[arg(long, value_name = "LIST", value_delimiter = ',')]
     pub filters: Option<Vec<usize>>,
+
+    /// Input scaling: bytes (0..255) or symmetric ([-1, 1]) [default: bytes for dtfcn,
+    /// symmetric for the others].
+    #[arg(long, value_name = "RANGE", value_enum)]
+    pub input_range: Option<InputRange>,
+
+    /// Class-balanced frames: each epoch scores as many random frames per class as the rarest
+    /// class has (thesis §5.2.2).
+    #[arg(long)]
+    pub balance: bool,
 
     /// Passes over the training takes [default: 100].
     #[arg(long, value_name = "N")]
@@ -100,7 +130,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "RATE")]
     pub learning_rate: Option<f64>,
 
-    /// Dropout before the classifier [default: 0.5].
+    /// Dropout rate [default: 0.5 for dtfcn (before the classifier), 0.3 spatial for edtcn and
+    /// dilatedtcn (Lea et al.), 0 for ffn and bilstm].
     #[arg(long, value_name = "P")]
     pub dropout: Option<f64>,
 
@@ -155,8 +186,12 @@ struct TrainConfig {
     labels_table: Option<String>,
     label_map: Option<String>,
     output: Option<PathBuf>,
+    arch: Option<ArchKind>,
     width: Option<usize>,
     filters: Option<Vec<usize>>,
+    input_range: Option<InputRange>,
+    #[serde(default)]
+    balance: bool,
     epochs: Option<usize>,
     batch: Option<usize>,
     learning_rate: Option<f64>,
@@ -203,7 +238,7 @@ fn epoch_message(r: &EpochReport) -> String {
 
 /// One training run's outcome.
 struct Trained {
-    net: motionlake::model::DtFcn,
+    net: Model,
     epochs: Vec<EpochReport>,
     /// Predictions on the held-out takes, and their metrics.
     holdout_takes: Vec<TakeFrames>,
@@ -269,12 +304,19 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         epochs: args.epochs.or(config.epochs).unwrap_or(defaults.epochs),
         batch: args.batch.or(config.batch).unwrap_or(defaults.batch),
         learning_rate: args.learning_rate.or(config.learning_rate).unwrap_or(defaults.learning_rate),
-        dropout: args.dropout.or(config.dropout).unwrap_or(defaults.dropout),
+        dropout: args.dropout.or(config.dropout),
+        balance: args.balance || config.balance,
         seed: args.seed.or(config.seed).unwrap_or(defaults.seed),
         ..defaults
     };
-    let width = args.width.or(config.width).unwrap_or(3);
-    let filters = args.filters.clone().or(config.filters.clone()).unwrap_or_else(|| Architecture::thesis(3, 2).filters);
+    let kind = args.arch.or(config.arch).unwrap_or_default();
+    let base = Architecture::default_for(kind, 2);
+    let width = args.width.or(config.width).unwrap_or(base.width);
+    let filters = args.filters.clone().or(config.filters.clone()).unwrap_or_else(|| base.filters.clone());
+    let input_range = args.input_range.or(config.input_range).unwrap_or(base.input_range);
+    if args.receptive_field_study && kind != ArchKind::Dtfcn {
+        bail!("--receptive-field-study trains DT-FCN w = 1, 3, 5; it does not combine with --arch {kind}");
+    }
     let folds = args.folds.or(if args.holdout.is_some() { None } else { config.folds });
     let holdout_fraction = args.holdout.or(if args.folds.is_some() { None } else { config.holdout }).unwrap_or(0.2);
     if output.is_none() && folds.is_none() && !args.receptive_field_study {
@@ -286,15 +328,20 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let data = train::load_training_data(&lake, &source, &map, only.as_ref())?;
     let examples: Vec<&Example> = data.examples.iter().collect();
     let classes = map.classes.clone();
-    let arch_for = |w: usize| Architecture { width: w, height: data.image.height, filters: filters.clone(), classes: classes.len() };
+    let arch_for = |w: usize| Architecture {
+        width: w,
+        height: data.image.height,
+        filters: filters.clone(),
+        classes: classes.len(),
+        input_range,
+        ..Architecture::default_for(kind, classes.len())
+    };
     let arch = arch_for(width);
     arch.validate()?;
     if !args.json {
         eprintln!(
-            "training DT-FCN w={} ({} parameters, receptive field {} frames) on {} takes ({} frames) labelled by '{source}', classes of '{}'",
-            arch.width,
-            arch.parameter_count(),
-            arch.receptive_field(),
+            "training {} on {} takes ({} frames) labelled by '{source}', classes of '{}'",
+            arch.describe(),
             examples.len(),
             examples.iter().map(|e| e.frames).sum::<usize>(),
             map.name
@@ -336,7 +383,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         let all = evaluate(&pooled, &classes);
         summary_lines.push(format!("{k}-fold, pooled over all takes: {}", metrics_line(&all)));
         if let Some(path) = &args.confusion {
-            plot::confusion_canvas(&all.confusion, &classes, &format!("{k}-fold DT-FCN vs {source} ({})", map.name)).write_png(path)?;
+            plot::confusion_canvas(&all.confusion, &classes, &format!("{k}-fold {} vs {source} ({})", kind.display_name(), map.name)).write_png(path)?;
         }
         report["cross_validation"] = json!({ "folds": k, "per_fold": fold_reports, "pooled": metrics_json(&all) });
     }
@@ -406,7 +453,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             "epochs": options.epochs,
             "batch": options.batch,
             "learning_rate": options.learning_rate,
-            "dropout": options.dropout,
+            "dropout": options.dropout_for(&arch),
+            "balance": options.balance,
             "seed": options.seed,
             "final_loss": last.loss,
             "train_accuracy": last.train_accuracy,
@@ -417,7 +465,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             summary_lines.push(format!("held-out: {}", metrics_line(m)));
             if folds.is_none() {
                 if let Some(path) = &args.confusion {
-                    plot::confusion_canvas(&m.confusion, &classes, &format!("DT-FCN vs {source} ({}), held out", map.name)).write_png(path)?;
+                    plot::confusion_canvas(&m.confusion, &classes, &format!("{} vs {source} ({}), held out", kind.display_name(), map.name)).write_png(path)?;
                 }
             }
         }

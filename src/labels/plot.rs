@@ -449,3 +449,65 @@ mod tests {
         assert_eq!(c.pixel(4, 5), Some([255, 255, 255]));
     }
 }
+
+/// One line of a [`line_chart`]: `(x, y)` points joined in order, with a marker on each.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Series {
+    /// Printed in the key.
+    pub name: String,
+    /// Line colour.
+    pub colour: [u8; 3],
+    /// Points in x order.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// A line chart on fixed axis ranges, with ticks every `x_step` / `y_step` and a key: accuracy
+/// against label noise, as thesis Fig. 7.16.
+pub fn line_chart(title: &str, x_label: &str, y_label: &str, x_axis: (f64, f64, f64), y_axis: (f64, f64, f64), series: &[Series]) -> Canvas {
+    let (left, top, plot_w, plot_h) = (52usize, 30usize, 560usize, 320usize);
+    let key_w = series.iter().map(|s| text_width(&s.name)).max().unwrap_or(0) + 40;
+    let mut c = Canvas::new(left + plot_w + 20 + key_w, top + plot_h + 44);
+    c.text(10, 8, title, [0, 0, 0]);
+    let (x0, x1, xs) = x_axis;
+    let (y0, y1, ys) = y_axis;
+    let px = |x: f64| left as f64 + (x - x0) / (x1 - x0) * plot_w as f64;
+    let py = |y: f64| (top + plot_h) as f64 - (y.clamp(y0, y1) - y0) / (y1 - y0) * plot_h as f64;
+    let grid = [225, 225, 225];
+    let ticks = |lo: f64, hi: f64, step: f64| {
+        let n = ((hi - lo) / step).round().max(0.0) as usize;
+        (0..=n).map(move |k| lo + k as f64 * step)
+    };
+    for y in ticks(y0, y1, ys) {
+        let yy = py(y).round() as i64;
+        c.line(left as i64, yy, (left + plot_w) as i64, yy, grid);
+        let label = format!("{y:.0}");
+        c.text(left - 6 - text_width(&label), yy as usize - 3, &label, [60, 60, 60]);
+    }
+    for x in ticks(x0, x1, xs) {
+        let xx = px(x).round() as i64;
+        c.line(xx, top as i64, xx, (top + plot_h) as i64, grid);
+        let label = format!("{x:.0}");
+        c.text((xx as usize).saturating_sub(text_width(&label) / 2), top + plot_h + 6, &label, [60, 60, 60]);
+    }
+    let axis = [0, 0, 0];
+    c.line(left as i64, top as i64, left as i64, (top + plot_h) as i64, axis);
+    c.line(left as i64, (top + plot_h) as i64, (left + plot_w) as i64, (top + plot_h) as i64, axis);
+    c.text(left + (plot_w - text_width(x_label)) / 2, top + plot_h + 22, x_label, [0, 0, 0]);
+    c.text(10, top - 12, y_label, [0, 0, 0]);
+    for (k, s) in series.iter().enumerate() {
+        let pts: Vec<(i64, i64)> = s.points.iter().map(|&(x, y)| (px(x).round() as i64, py(y).round() as i64)).collect();
+        for w in pts.windows(2) {
+            // Two pixels wide, so colours stay distinguishable.
+            c.line(w[0].0, w[0].1, w[1].0, w[1].1, s.colour);
+            c.line(w[0].0, w[0].1 + 1, w[1].0, w[1].1 + 1, s.colour);
+        }
+        for &(x, y) in &pts {
+            c.fill((x - 2).max(0) as usize, (y - 2).max(0) as usize, 5, 5, s.colour);
+        }
+        let ky = top + 8 + k * 16;
+        let kx = left + plot_w + 20;
+        c.fill(kx, ky + 2, 18, 3, s.colour);
+        c.text(kx + 24, ky, &s.name, [0, 0, 0]);
+    }
+    c
+}

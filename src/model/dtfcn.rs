@@ -10,17 +10,14 @@
 //! The code is generic over [`Real`] so that the gradient check runs the very same code in
 //! `f64` (finite differences in `f32` drown in rounding); training and export use `f32`.
 
-use serde::{Deserialize, Serialize};
 
+
+pub use super::arch::{Architecture, LayerShape};
 use super::ModelError;
 use crate::labels::noise::SplitMix64;
 
 /// ε of NormReLU, `x / (max(x) + ε)` (thesis eq. 7.13).
 pub const NORM_EPSILON: f64 = 1e-5;
-
-/// The most layers and the widest kernel accepted: `width^(layers−1)` must stay a sane dilation.
-const MAX_WIDTH: usize = 15;
-const MAX_LAYERS: usize = 8;
 
 /// Floating-point types the network runs in.
 pub trait Real:
@@ -48,6 +45,10 @@ pub trait Real:
     fn to_f64(self) -> f64;
     /// `e^self`.
     fn exp(self) -> Self;
+    /// Hyperbolic tangent.
+    fn tanh(self) -> Self;
+    /// Square root.
+    fn sqrt(self) -> Self;
     /// `C ← α·A·B + β·C` with arbitrary row/column strides (`matrixmultiply`'s contract).
     ///
     /// # Safety
@@ -84,6 +85,12 @@ impl Real for f32 {
     fn exp(self) -> f32 {
         f32::exp(self)
     }
+    fn tanh(self) -> f32 {
+        f32::tanh(self)
+    }
+    fn sqrt(self) -> f32 {
+        f32::sqrt(self)
+    }
     unsafe fn gemm(
         m: usize,
         k: usize,
@@ -117,6 +124,12 @@ impl Real for f64 {
     fn exp(self) -> f64 {
         f64::exp(self)
     }
+    fn tanh(self) -> f64 {
+        f64::tanh(self)
+    }
+    fn sqrt(self) -> f64 {
+        f64::sqrt(self)
+    }
     unsafe fn gemm(
         m: usize,
         k: usize,
@@ -138,106 +151,6 @@ impl Real for f64 {
     }
 }
 
-/// The shape of a DT-FCN: everything but the weights.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-pub struct Architecture {
-    /// Kernel width `w` of every hidden layer (odd; the thesis studies 1, 3, 5).
-    pub width: usize,
-    /// Motion-image height `H`: the first layer's kernel is `H × w` over 3 channels.
-    pub height: usize,
-    /// Filters per hidden layer: the first (2-D) conv, then the dilated 1-D convs.
-    pub filters: Vec<usize>,
-    /// Output classes `C` (the label map's class count).
-    pub classes: usize,
-}
-
-/// One convolution's shape.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct LayerShape {
-    /// Input channels.
-    pub inputs: usize,
-    /// Output channels (filters).
-    pub outputs: usize,
-    /// Kernel width in frames.
-    pub width: usize,
-    /// Dilation in frames.
-    pub dilation: usize,
-}
-
-impl LayerShape {
-    /// Weights plus biases.
-    pub fn parameters(&self) -> usize {
-        self.outputs * self.inputs * self.width + self.outputs
-    }
-
-    /// Zero padding on each side that keeps the length.
-    pub fn padding(&self) -> usize {
-        self.dilation * (self.width - 1) / 2
-    }
-}
-
-impl Architecture {
-    /// The thesis network: `H = 224`, filters 64-64-128-256-512 (the only VGG-like widths that
-    /// reproduce Table 7.1's parameter counts).
-    pub fn thesis(width: usize, classes: usize) -> Architecture {
-        Architecture { width, height: 224, filters: vec![64, 64, 128, 256, 512], classes }
-    }
-
-    /// Checks the shape is buildable.
-    pub fn validate(&self) -> Result<(), ModelError> {
-        if self.width == 0 || self.width % 2 == 0 || self.width > MAX_WIDTH {
-            return Err(ModelError::new(format!("kernel width must be odd and 1..={MAX_WIDTH}, not {}", self.width)));
-        }
-        if self.filters.is_empty() || self.filters.len() > MAX_LAYERS || self.filters.iter().any(|&f| f == 0 || f > 4096) {
-            return Err(ModelError::new(format!("filters must be 1 to {MAX_LAYERS} layers of 1..=4096, not {:?}", self.filters)));
-        }
-        if self.height == 0 || self.height > 4096 {
-            return Err(ModelError::new(format!("image height must be 1..=4096, not {}", self.height)));
-        }
-        if self.classes < 2 || self.classes > 4096 {
-            return Err(ModelError::new(format!("a model needs 2..=4096 classes, not {}", self.classes)));
-        }
-        Ok(())
-    }
-
-    /// Input channels of the first layer: `3·H` (the image's RGB planes stacked).
-    pub fn input_channels(&self) -> usize {
-        3 * self.height
-    }
-
-    /// Dilation of hidden layer `l` (0-based): `w^l`, i.e. the thesis' `d = w^(l−1)` 1-based.
-    pub fn dilation(&self, layer: usize) -> usize {
-        self.width.pow(layer as u32)
-    }
-
-    /// Every convolution, hidden layers then the 1 × 1 classifier.
-    pub fn layers(&self) -> Vec<LayerShape> {
-        let mut inputs = self.input_channels();
-        let mut out = Vec::with_capacity(self.filters.len() + 1);
-        for (l, &f) in self.filters.iter().enumerate() {
-            out.push(LayerShape { inputs, outputs: f, width: self.width, dilation: self.dilation(l) });
-            inputs = f;
-        }
-        out.push(LayerShape { inputs, outputs: self.classes, width: 1, dilation: 1 });
-        out
-    }
-
-    /// Trainable parameters (thesis Table 7.1, `#P`).
-    pub fn parameter_count(&self) -> usize {
-        self.layers().iter().map(LayerShape::parameters).sum()
-    }
-
-    /// Receptive field in frames, `1 + Σ (w − 1)·d` (thesis eq. 7.14).
-    pub fn receptive_field(&self) -> usize {
-        1 + self.layers().iter().map(|l| (l.width - 1) * l.dilation).sum::<usize>()
-    }
-
-    /// Multiply-adds × 2 per frame of inference, ignoring the edges' skipped taps.
-    pub fn flops_per_frame(&self) -> usize {
-        self.layers().iter().map(|l| 2 * l.inputs * l.outputs * l.width).sum()
-    }
-}
-
 /// One convolution's parameters.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Conv<R> {
@@ -250,8 +163,21 @@ pub struct Conv<R> {
 }
 
 impl<R: Real> Conv<R> {
-    fn zeros(shape: LayerShape) -> Conv<R> {
+    /// All-zero weights and biases.
+    pub fn zeros(shape: LayerShape) -> Conv<R> {
         Conv { shape, weight: vec![R::ZERO; shape.outputs * shape.inputs * shape.width], bias: vec![R::ZERO; shape.outputs] }
+    }
+
+    /// Glorot-uniform weights (Keras' default: limit `√(6 / ((inputs + outputs)·width))`) and
+    /// zero biases.
+    pub fn glorot(shape: LayerShape, rng: &mut SplitMix64) -> Conv<R> {
+        let mut c = Conv::zeros(shape);
+        let fan = ((shape.inputs + shape.outputs) * shape.width) as f64;
+        let limit = (6.0 / fan).sqrt();
+        for w in &mut c.weight {
+            *w = R::from_f64((2.0 * uniform(rng) - 1.0) * limit);
+        }
+        c
     }
 
     /// The weights in ONNX/PyTorch order `[outputs][inputs][width]`.
@@ -270,9 +196,9 @@ impl<R: Real> Conv<R> {
 
     /// Taps that touch the sequence: (tap, first output frame, frame count, input shift).
     fn taps(&self, frames: usize) -> impl Iterator<Item = (usize, usize, usize, usize)> + '_ {
-        let half = (self.shape.width - 1) / 2;
+        let anchor = self.shape.anchor() as isize;
         (0..self.shape.width).filter_map(move |j| {
-            let shift = (j as isize - half as isize) * self.shape.dilation as isize;
+            let shift = j as isize * self.shape.dilation as isize - anchor;
             let t0 = (-shift).max(0) as usize;
             let t1 = (frames as isize).min(frames as isize - shift);
             (t1 > t0 as isize).then(|| (j, t0, t1 as usize - t0, (t0 as isize + shift) as usize))
@@ -280,7 +206,7 @@ impl<R: Real> Conv<R> {
     }
 
     /// `y = conv(x)`, `x: [inputs][frames]`, `y: [outputs][frames]`.
-    fn forward(&self, x: &[R], frames: usize, y: &mut Vec<R>) {
+    pub fn forward(&self, x: &[R], frames: usize, y: &mut Vec<R>) {
         let LayerShape { inputs, outputs, .. } = self.shape;
         debug_assert_eq!(x.len(), inputs * frames);
         y.clear();
@@ -315,7 +241,7 @@ impl<R: Real> Conv<R> {
     }
 
     /// Accumulates `∂L/∂W`, `∂L/∂b` and, when asked, `∂L/∂x` (added into `dx`).
-    fn backward(&self, x: &[R], frames: usize, dy: &[R], dx: Option<&mut [R]>, grad: &mut Conv<R>) {
+    pub fn backward(&self, x: &[R], frames: usize, dy: &[R], dx: Option<&mut [R]>, grad: &mut Conv<R>) {
         let LayerShape { inputs, outputs, .. } = self.shape;
         for (o, db) in grad.bias.iter_mut().enumerate() {
             let mut s = R::ZERO;
@@ -409,6 +335,8 @@ impl LossStats {
 
 /// Forward state kept for the backward pass.
 struct Trace<R> {
+    /// The input after the architecture's input range (`None`: the bytes as they are).
+    scaled: Option<Vec<R>>,
     /// Post-ReLU output of every hidden layer.
     hidden: Vec<Vec<R>>,
     /// NormReLU's max and its position in the last hidden layer.
@@ -425,28 +353,19 @@ struct Trace<R> {
 impl<R: Real> Network<R> {
     /// A network with Glorot-uniform weights (Keras' default) and zero biases, from a seed.
     pub fn new(architecture: Architecture, seed: u64) -> Result<Network<R>, ModelError> {
-        architecture.validate()?;
+        check_kind(&architecture)?;
         let mut rng = SplitMix64::new(seed);
         let layers = architecture
             .layers()
             .into_iter()
-            .map(|shape| {
-                let mut c = Conv::zeros(shape);
-                let fan = ((shape.inputs + shape.outputs) * shape.width) as f64;
-                let limit = (6.0 / fan).sqrt();
-                for w in &mut c.weight {
-                    let u = (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
-                    *w = R::from_f64((2.0 * u - 1.0) * limit);
-                }
-                c
-            })
+            .map(|shape| Conv::glorot(shape, &mut rng))
             .collect();
         Ok(Network { architecture, layers })
     }
 
     /// Weights from `[outputs][inputs][width]` arrays (ONNX order) and biases, layer by layer.
     pub fn from_weights(architecture: Architecture, weights: Vec<(Vec<R>, Vec<R>)>) -> Result<Network<R>, ModelError> {
-        architecture.validate()?;
+        check_kind(&architecture)?;
         let shapes = architecture.layers();
         if weights.len() != shapes.len() {
             return Err(ModelError::new(format!("{} layers of weights for a {}-layer network", weights.len(), shapes.len())));
@@ -525,6 +444,12 @@ impl<R: Real> Network<R> {
     }
 
     fn trace(&self, input: &[R], frames: usize, dropout: Option<(&mut SplitMix64, f64)>) -> Trace<R> {
+        let scaled = (!self.architecture.input_range.is_bytes()).then(|| {
+            let (scale, offset) = self.architecture.input_range.affine();
+            let (scale, offset) = (R::from_f64(f64::from(scale)), R::from_f64(f64::from(offset)));
+            input.iter().map(|&v| v * scale + offset).collect::<Vec<R>>()
+        });
+        let input = scaled.as_deref().unwrap_or(input);
         let (hidden_layers, classifier) = self.layers.split_at(self.layers.len() - 1);
         let mut hidden: Vec<Vec<R>> = Vec::with_capacity(hidden_layers.len());
         for conv in hidden_layers {
@@ -559,7 +484,7 @@ impl<R: Real> Network<R> {
         let mut logits = Vec::new();
         classifier[0].forward(&classifier_input, frames, &mut logits);
         softmax_columns(&mut logits, self.architecture.classes, frames);
-        Trace { hidden, max, argmax, keep, classifier_input, probabilities: logits }
+        Trace { scaled, hidden, max, argmax, keep, classifier_input, probabilities: logits }
     }
 
     /// One sample's loss (mean cross-entropy gets `scale = 1 / scored frames of the batch`) and
@@ -575,32 +500,9 @@ impl<R: Real> Network<R> {
     ) -> Result<LossStats, ModelError> {
         self.check_input(input, frames)?;
         let classes = self.architecture.classes;
-        if targets.len() != frames || targets.iter().any(|&t| t != IGNORE_TARGET && !(0..classes as i32).contains(&t)) {
-            return Err(ModelError::new(format!("{} targets for {frames} frames, or a target outside 0..{classes}", targets.len())));
-        }
+        check_targets(targets, frames, classes)?;
         let trace = self.trace(input, frames, dropout);
-        let mut stats = LossStats::default();
-        // ∂L/∂logits = scale · (p − onehot) on scored frames.
-        let mut d = trace.probabilities.clone();
-        let s = R::from_f64(scale);
-        for (t, &target) in targets.iter().enumerate() {
-            if target == IGNORE_TARGET {
-                for c in 0..classes {
-                    d[c * frames + t] = R::ZERO;
-                }
-                continue;
-            }
-            let target = target as usize;
-            let p = trace.probabilities[target * frames + t].to_f64();
-            stats.loss_sum -= p.max(1e-30).ln();
-            stats.scored += 1;
-            let best = (0..classes).fold(0, |b, c| if trace.probabilities[c * frames + t] > trace.probabilities[b * frames + t] { c } else { b });
-            stats.correct += usize::from(best == target);
-            for c in 0..classes {
-                let v = d[c * frames + t] - if c == target { R::ONE } else { R::ZERO };
-                d[c * frames + t] = v * s;
-            }
-        }
+        let (d, stats) = loss_head(&trace.probabilities, classes, frames, targets, scale);
         let n = self.layers.len();
         let (hidden_layers, classifier) = self.layers.split_at(n - 1);
         let (hidden_grads, classifier_grad) = grad.layers.split_at_mut(n - 1);
@@ -630,7 +532,7 @@ impl<R: Real> Network<R> {
                     *g = R::ZERO;
                 }
             }
-            let x = if l == 0 { input } else { &trace.hidden[l - 1] };
+            let x = if l == 0 { trace.scaled.as_deref().unwrap_or(input) } else { &trace.hidden[l - 1] };
             if l == 0 {
                 hidden_layers[0].backward(x, frames, &dh, None, &mut hidden_grads[0]);
             } else {
@@ -643,8 +545,57 @@ impl<R: Real> Network<R> {
     }
 }
 
+/// A uniform draw in [0, 1) with 53 random bits.
+pub(crate) fn uniform(rng: &mut SplitMix64) -> f64 {
+    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+}
+
+fn check_kind(architecture: &Architecture) -> Result<(), ModelError> {
+    architecture.validate()?;
+    if architecture.kind != super::arch::ArchKind::Dtfcn {
+        return Err(ModelError::new(format!("{} is not a DT-FCN; build it as a graph network", architecture.kind)));
+    }
+    Ok(())
+}
+
+/// Checks targets: one per frame, each a class or [`IGNORE_TARGET`].
+pub(crate) fn check_targets(targets: &Targets, frames: usize, classes: usize) -> Result<(), ModelError> {
+    if targets.len() != frames || targets.iter().any(|&t| t != IGNORE_TARGET && !(0..classes as i32).contains(&t)) {
+        return Err(ModelError::new(format!("{} targets for {frames} frames, or a target outside 0..{classes}", targets.len())));
+    }
+    Ok(())
+}
+
+/// The loss head every network shares: mean cross-entropy of softmax `probabilities`
+/// `[classes][frames]` against `targets`. Returns `∂L/∂logits = scale · (p − onehot)` on scored
+/// frames (zero on ignored ones) and the sample's figures.
+pub(crate) fn loss_head<R: Real>(probabilities: &[R], classes: usize, frames: usize, targets: &Targets, scale: f64) -> (Vec<R>, LossStats) {
+    let mut stats = LossStats::default();
+    let mut d = probabilities.to_vec();
+    let s = R::from_f64(scale);
+    for (t, &target) in targets.iter().enumerate() {
+        if target == IGNORE_TARGET {
+            for c in 0..classes {
+                d[c * frames + t] = R::ZERO;
+            }
+            continue;
+        }
+        let target = target as usize;
+        let p = probabilities[target * frames + t].to_f64();
+        stats.loss_sum -= p.max(1e-30).ln();
+        stats.scored += 1;
+        let best = (0..classes).fold(0, |b, c| if probabilities[c * frames + t] > probabilities[b * frames + t] { c } else { b });
+        stats.correct += usize::from(best == target);
+        for c in 0..classes {
+            let v = d[c * frames + t] - if c == target { R::ONE } else { R::ZERO };
+            d[c * frames + t] = v * s;
+        }
+    }
+    (d, stats)
+}
+
 /// Softmax over classes for every frame of a `[classes][frames]` buffer, in place.
-fn softmax_columns<R: Real>(v: &mut [R], classes: usize, frames: usize) {
+pub(crate) fn softmax_columns<R: Real>(v: &mut [R], classes: usize, frames: usize) {
     for t in 0..frames {
         let mut max = v[t];
         for c in 1..classes {
@@ -683,6 +634,17 @@ mod tests {
     use super::*;
 
     #[test]
+    fn causal_conv_reads_only_the_past() {
+        let shape = LayerShape { causal: true, ..LayerShape::same(1, 1, 2, 3) };
+        let mut c = Conv::<f64>::zeros(shape);
+        c.weight = vec![10.0, 1.0]; // tap 0 reads t − 3, tap 1 reads t
+        let x: Vec<f64> = (0..6).map(f64::from).collect();
+        let mut y = Vec::new();
+        c.forward(&x, 6, &mut y);
+        assert_eq!(y, vec![0.0, 1.0, 2.0, 3.0, 14.0, 25.0]);
+    }
+
+    #[test]
     fn table_7_1_parameter_counts_and_receptive_fields() {
         let counts: Vec<(usize, usize)> = [1, 3, 5]
             .iter()
@@ -704,7 +666,7 @@ mod tests {
         assert!(Architecture::thesis(2, 10).validate().is_err());
         assert!(Architecture::thesis(3, 1).validate().is_err());
         assert!(Network::<f32>::new(Architecture::thesis(17, 10), 1).is_err());
-        let net = Network::<f32>::new(Architecture { width: 3, height: 4, filters: vec![2], classes: 2 }, 1).unwrap();
+        let net = Network::<f32>::new(Architecture { height: 4, filters: vec![2], ..Architecture::thesis(3, 2) }, 1).unwrap();
         assert!(net.forward(&[0.0; 11], 1).is_err());
         assert!(net.forward(&[], 0).is_err());
     }
@@ -712,7 +674,7 @@ mod tests {
     /// A tiny conv against a hand-written direct loop, edges included.
     #[test]
     fn conv_matches_direct_definition() {
-        let shape = LayerShape { inputs: 2, outputs: 3, width: 3, dilation: 2 };
+        let shape = LayerShape::same(2, 3, 3, 2);
         let mut c = Conv::<f64>::zeros(shape);
         for (k, w) in c.weight.iter_mut().enumerate() {
             *w = (k as f64 * 0.37).sin();

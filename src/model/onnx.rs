@@ -31,12 +31,14 @@
 //! use motionlake::model::{onnx, Architecture, DtFcn};
 //! # fn card() -> motionlake::model::ModelCard { unimplemented!() }
 //! let net = DtFcn::new(Architecture::thesis(3, 10), 7).unwrap();
-//! let bytes = onnx::export(&net, &card()).unwrap();
+//! let bytes = onnx::export(&net.into(), &card()).unwrap();
 //! std::fs::write("model.onnx", bytes).unwrap();
 //! ```
 #![deny(missing_docs)]
 
 use super::dtfcn::{DtFcn, NORM_EPSILON};
+use super::graph::{GraphNet, Op, CHANNEL_NORM_EPSILON};
+use super::net::Model;
 use super::{ModelCard, ModelError};
 
 /// ONNX IR version written (ONNX 1.10+; every ONNX Runtime since 1.10 reads it).
@@ -86,6 +88,7 @@ mod field {
     pub const ATTR_NAME: u32 = 1;
     pub const ATTR_F: u32 = 2;
     pub const ATTR_I: u32 = 3;
+    pub const ATTR_S: u32 = 4;
     pub const ATTR_INTS: u32 = 8;
     pub const ATTR_TYPE: u32 = 20;
     pub const TENSOR_DIMS: u32 = 1;
@@ -104,6 +107,7 @@ mod field {
     pub const ATTR_TYPE_FLOAT: i64 = 1;
     pub const ATTR_TYPE_INT: i64 = 2;
     pub const ATTR_TYPE_INTS: i64 = 7;
+    pub const ATTR_TYPE_STRING: i64 = 3;
 }
 
 /// TensorProto.DataType `FLOAT`.
@@ -202,6 +206,8 @@ pub enum Attr<'a> {
     Ints(&'a str, &'a [i64]),
     /// `FLOAT`.
     Float(&'a str, f32),
+    /// `STRING`.
+    Str(&'a str, &'a str),
 }
 
 /// Writes a `ValueInfoProto` (a graph input or output): a tensor of `elem` type and `shape`.
@@ -246,6 +252,9 @@ pub fn node(p: &mut Proto, name: &str, op: &str, inputs: &[&str], outputs: &[&st
             }
             Attr::Float(n, v) => {
                 m.string(field::ATTR_NAME, n).float(field::ATTR_F, v).int(field::ATTR_TYPE, field::ATTR_TYPE_FLOAT);
+            }
+            Attr::Str(n, v) => {
+                m.string(field::ATTR_NAME, n).string(field::ATTR_S, v).int(field::ATTR_TYPE, field::ATTR_TYPE_STRING);
             }
         });
     }
@@ -306,8 +315,8 @@ pub mod graph_field {
     pub const OUTPUT: u32 = super::field::GRAPH_OUTPUT;
 }
 
-/// The network's graph, without metadata.
-fn graph(net: &DtFcn) -> Result<Proto, ModelError> {
+/// The DT-FCN's graph, without metadata.
+fn dtfcn_graph(net: &DtFcn) -> Result<Proto, ModelError> {
     let arch = &net.architecture;
     arch.validate()?;
     let shapes = arch.layers();
@@ -318,6 +327,14 @@ fn graph(net: &DtFcn) -> Result<Proto, ModelError> {
     let mut g = Proto::new();
     g.string(field::GRAPH_NAME, "dtfcn");
     let mut x = INPUT.to_string();
+    if !arch.input_range.is_bytes() {
+        let (scale, offset) = arch.input_range.affine();
+        g.message(field::GRAPH_INITIALIZER, |t| float_tensor(t, "input_scale", &[], &[scale]));
+        g.message(field::GRAPH_INITIALIZER, |t| float_tensor(t, "input_offset", &[], &[offset]));
+        g.message(field::GRAPH_NODE, |n| node(n, "image_scaled", "Mul", &[INPUT, "input_scale"], &["image_scaled"], &[]));
+        g.message(field::GRAPH_NODE, |n| node(n, "image_shifted", "Add", &["image_scaled", "input_offset"], &["image_shifted"], &[]));
+        x = "image_shifted".to_string();
+    }
     let hidden = net.layers.len() - 1;
     for (l, conv) in net.layers.iter().enumerate() {
         let s = conv.shape;
@@ -390,9 +407,132 @@ fn graph(net: &DtFcn) -> Result<Proto, ModelError> {
 
 /// The network as an ONNX model carrying arbitrary metadata entries: the building block of
 /// [`export`], public so that tests can write models with a broken or missing card.
-pub fn export_with_metadata(net: &DtFcn, metadata: &[(String, String)]) -> Result<Vec<u8>, ModelError> {
-    let g = graph(net)?;
-    Ok(model(&g, "motionlake DT-FCN motion segmentation model; the card is in metadata key motionlake.card", metadata))
+pub fn export_with_metadata(net: &Model, metadata: &[(String, String)]) -> Result<Vec<u8>, ModelError> {
+    let g = match net {
+        Model::DtFcn(n) => dtfcn_graph(n)?,
+        Model::Graph(n) => graph_net_graph(n)?,
+    };
+    let kind = net.architecture().kind.display_name();
+    Ok(model(&g, &format!("motionlake {kind} motion segmentation model; the card is in metadata key motionlake.card"), metadata))
+}
+
+/// A graph network's graph (module [`super::graph`]): `[1, C, frames]` tensors throughout, one
+/// ONNX node (or a few) per operation, then `probabilities` `[1, frames, C]`. No `norm_max` or
+/// `frame_max`: only DT-FCN normalizes by the whole take.
+fn graph_net_graph(net: &GraphNet<f32>) -> Result<Proto, ModelError> {
+    let arch = &net.architecture;
+    let plan = &net.plan;
+    if net.convs.len() != plan.convs.len() || net.convs.iter().zip(&plan.convs).any(|(c, s)| c.shape != *s) || net.lstms.len() != plan.lstms.len() {
+        return Err(ModelError::new("the network's parameters do not match its plan"));
+    }
+    let h = arch.height as i64;
+    let c_in = arch.input_channels() as i64;
+    let mut g = Proto::new();
+    g.string(field::GRAPH_NAME, arch.kind.id());
+    let name = |i: usize| format!("op{i}");
+    let init = |g: &mut Proto, n: &str, dims: &[i64], v: &[f32]| {
+        g.message(field::GRAPH_INITIALIZER, |t| float_tensor(t, n, dims, v));
+    };
+    g.message(field::GRAPH_INITIALIZER, |t| int64_tensor(t, "image_shape", &[3], &[1, c_in, -1]));
+    g.message(field::GRAPH_INITIALIZER, |t| int64_tensor(t, "crop_starts", &[1], &[0]));
+    g.message(field::GRAPH_INITIALIZER, |t| int64_tensor(t, "crop_axes", &[1], &[2]));
+    init(&mut g, "upsample_scales", &[3], &[1.0, 1.0, 2.0]);
+    init(&mut g, "channel_norm_epsilon", &[], &[CHANNEL_NORM_EPSILON as f32]);
+    let mut body = Proto::new();
+    let emit = |body: &mut Proto, out: &str, op: &str, inputs: &[&str], attrs: &[Attr<'_>]| {
+        body.message(field::GRAPH_NODE, |n| node(n, out, op, inputs, &[out], attrs));
+    };
+    for (i, op) in plan.ops.iter().enumerate() {
+        let out = name(i);
+        match op {
+            Op::Input => {
+                emit(&mut body, "image_columns", "Reshape", &[INPUT, "image_shape"], &[]);
+                let (scale, offset) = arch.input_range.affine();
+                if arch.input_range.is_bytes() {
+                    emit(&mut body, &out, "Identity", &["image_columns"], &[]);
+                } else {
+                    init(&mut g, "input_scale", &[], &[scale]);
+                    init(&mut g, "input_offset", &[], &[offset]);
+                    emit(&mut body, "image_scaled", "Mul", &["image_columns", "input_scale"], &[]);
+                    emit(&mut body, &out, "Add", &["image_scaled", "input_offset"], &[]);
+                }
+            }
+            Op::Conv { x, conv } => {
+                let c = &net.convs[*conv];
+                let s = c.shape;
+                let (wn, bn) = (format!("conv{conv}.weight"), format!("conv{conv}.bias"));
+                init(&mut g, &wn, &[s.outputs as i64, s.inputs as i64, s.width as i64], &c.weight_oiw());
+                init(&mut g, &bn, &[s.outputs as i64], &c.bias);
+                let (before, after) = s.pads();
+                let [k, p0, p1, d] = [s.width as i64, before as i64, after as i64, s.dilation as i64];
+                emit(
+                    &mut body,
+                    &out,
+                    "Conv",
+                    &[&name(*x), &wn, &bn],
+                    &[Attr::Ints("kernel_shape", &[k]), Attr::Ints("pads", &[p0, p1]), Attr::Ints("dilations", &[d]), Attr::Ints("strides", &[1]), Attr::Int("group", 1)],
+                );
+            }
+            Op::Relu(x) => emit(&mut body, &out, "Relu", &[&name(*x)], &[]),
+            Op::ChannelNorm(x) => {
+                let (m, dn) = (format!("{out}_max"), format!("{out}_denominator"));
+                emit(&mut body, &m, "ReduceMax", &[&name(*x)], &[Attr::Ints("axes", &[1]), Attr::Int("keepdims", 1)]);
+                emit(&mut body, &dn, "Add", &[&m, "channel_norm_epsilon"], &[]);
+                emit(&mut body, &out, "Div", &[&name(*x), &dn], &[]);
+            }
+            // Dropout is training-only.
+            Op::Dropout { x, .. } => emit(&mut body, &out, "Identity", &[&name(*x)], &[]),
+            Op::Sum(xs) => {
+                let inputs: Vec<String> = xs.iter().map(|&x| name(x)).collect();
+                let refs: Vec<&str> = inputs.iter().map(String::as_str).collect();
+                emit(&mut body, &out, "Sum", &refs, &[]);
+            }
+            Op::MaxPool2(x) => emit(&mut body, &out, "MaxPool", &[&name(*x)], &[Attr::Ints("kernel_shape", &[2]), Attr::Ints("strides", &[2]), Attr::Int("ceil_mode", 1)]),
+            Op::Upsample2(x) => emit(
+                &mut body,
+                &out,
+                "Resize",
+                &[&name(*x), "", "upsample_scales"],
+                &[Attr::Str("mode", "nearest"), Attr::Str("coordinate_transformation_mode", "asymmetric"), Attr::Str("nearest_mode", "floor")],
+            ),
+            Op::CropToInput(x) => {
+                emit(&mut body, "take_frames", "Shape", &[INPUT], &[Attr::Int("start", 3), Attr::Int("end", 4)]);
+                emit(&mut body, &out, "Slice", &[&name(*x), "crop_starts", "take_frames", "crop_axes"], &[]);
+            }
+            Op::BiLstm { x, lstm } => {
+                let l = &net.lstms[*lstm];
+                let hd = l.hidden as i64;
+                let (wn, rn, bn) = (format!("lstm{lstm}.W"), format!("lstm{lstm}.R"), format!("lstm{lstm}.B"));
+                init(&mut g, &wn, &[2, 4 * hd, l.inputs as i64], &l.w);
+                init(&mut g, &rn, &[2, 4 * hd, hd], &l.r);
+                // B = [Wb, Rb] per direction; Rb stays zero (one bias per gate).
+                let mut b = Vec::with_capacity(16 * l.hidden);
+                for dir in 0..2 {
+                    b.extend_from_slice(&l.b[dir * 4 * l.hidden..(dir + 1) * 4 * l.hidden]);
+                    b.extend(std::iter::repeat_n(0.0, 4 * l.hidden));
+                }
+                init(&mut g, &bn, &[2, 8 * hd], &b);
+                let shape = format!("{out}_shape");
+                g.message(field::GRAPH_INITIALIZER, |t| int64_tensor(t, &shape, &[3], &[1, 2 * hd, -1]));
+                let (seq, y, yt) = (format!("{out}_sequence"), format!("{out}_y"), format!("{out}_frames_last"));
+                emit(&mut body, &seq, "Transpose", &[&name(*x)], &[Attr::Ints("perm", &[2, 0, 1])]);
+                emit(&mut body, &y, "LSTM", &[&seq, &wn, &rn, &bn], &[Attr::Int("hidden_size", hd), Attr::Str("direction", "bidirectional")]);
+                // Y [T, 2, 1, h] → [1, 2, h, T] → [1, 2h, T]: channel = direction·h + unit.
+                emit(&mut body, &yt, "Transpose", &[&y], &[Attr::Ints("perm", &[2, 1, 3, 0])]);
+                emit(&mut body, &out, "Reshape", &[&yt, &shape], &[]);
+            }
+        }
+    }
+    let logits = name(plan.ops.len() - 1);
+    emit(&mut body, "frame_logits", "Transpose", &[&logits], &[Attr::Ints("perm", &[0, 2, 1])]);
+    emit(&mut body, PROBABILITIES, "Softmax", &["frame_logits"], &[Attr::Int("axis", 2)]);
+    // Nodes after initializers: field order does not matter to protobuf, but keeps files tidy.
+    g.buf.extend_from_slice(&body.buf);
+    g.string(field::GRAPH_DOC_STRING, &format!("{} (motionlake graph network); per-frame softmax", arch.kind.display_name()));
+    let frames = Dim::Param(FRAMES_DIM);
+    g.message(field::GRAPH_INPUT, |v| value_info(v, INPUT, ELEM_FLOAT, &[Dim::Value(1), Dim::Value(3), Dim::Value(h), frames]));
+    g.message(field::GRAPH_OUTPUT, |v| value_info(v, PROBABILITIES, ELEM_FLOAT, &[Dim::Value(1), frames, Dim::Value(arch.classes as i64)]));
+    Ok(g)
 }
 
 /// The card's metadata entries: one `motionlake.<field>` per card field (strings as they are,
@@ -414,13 +554,33 @@ pub fn card_metadata(card: &ModelCard) -> Result<Vec<(String, String)>, ModelErr
     Ok(out)
 }
 
-/// Content hash of a model: BLAKE3 over every layer's weights (ONNX order) and biases, then the
-/// card's JSON with `model_id` blanked; the first 16 hex digits.
-pub fn model_id(net: &DtFcn, card: &ModelCard) -> Result<String, ModelError> {
+/// Content hash of a model: BLAKE3 over every parameter (convolution weights in ONNX order, then
+/// biases; LSTM `W`, `R`, biases), then the card's JSON with `model_id` blanked; the first 16 hex
+/// digits.
+pub fn model_id(net: &Model, card: &ModelCard) -> Result<String, ModelError> {
     let mut h = blake3::Hasher::new();
-    for conv in &net.layers {
-        for v in conv.weight_oiw().iter().chain(&conv.bias) {
-            h.update(&v.to_le_bytes());
+    let mut feed = |v: &[f32]| {
+        for x in v {
+            h.update(&x.to_le_bytes());
+        }
+    };
+    match net {
+        Model::DtFcn(n) => {
+            for conv in &n.layers {
+                feed(&conv.weight_oiw());
+                feed(&conv.bias);
+            }
+        }
+        Model::Graph(n) => {
+            for conv in &n.convs {
+                feed(&conv.weight_oiw());
+                feed(&conv.bias);
+            }
+            for l in &n.lstms {
+                for p in l.parameters() {
+                    feed(p);
+                }
+            }
         }
     }
     let mut blank = card.clone();
@@ -434,12 +594,13 @@ pub fn model_id(net: &DtFcn, card: &ModelCard) -> Result<String, ModelError> {
 ///
 /// The card must validate and describe this network's architecture. An empty `model_id` is filled
 /// in with [`model_id`].
-pub fn export(net: &DtFcn, card: &ModelCard) -> Result<Vec<u8>, ModelError> {
+pub fn export(net: &Model, card: &ModelCard) -> Result<Vec<u8>, ModelError> {
     card.validate()?;
-    if card.architecture != net.architecture {
+    if card.architecture != *net.architecture() {
         return Err(ModelError::new(format!(
             "the card describes {:?} but the network is {:?}",
-            card.architecture, net.architecture
+            card.architecture,
+            net.architecture()
         )));
     }
     let mut card = card.clone();

@@ -36,7 +36,7 @@ use ort::session::Session;
 use ort::value::{TensorRef, ValueType};
 
 use super::onnx::{CARD_KEY, FRAME_MAX, INPUT, NORM_MAX, PROBABILITIES};
-use super::{ModelCard, ModelError};
+use super::{ArchKind, ModelCard, ModelError};
 use crate::features::MotionImage;
 
 /// The ONNX Runtime release `make setup` installs (PyPI wheel `onnxruntime`).
@@ -275,8 +275,8 @@ impl SegmentModel {
     /// `threads` intra-op threads per session (0 = ONNX Runtime's default, one per physical core).
     ///
     /// Checks that the file is an ONNX model with the motionlake interface (`motion_image`
-    /// `[1, 3, H, frames]`, `norm_max`, `probabilities` `[1, frames, C]`, `frame_max`) and a
-    /// valid card in metadata `motionlake.card` that agrees with it.
+    /// `[1, 3, H, frames]`, `probabilities` `[1, frames, C]`, and for DT-FCN `norm_max` and
+    /// `frame_max`) and a valid card in metadata `motionlake.card` that agrees with it.
     pub fn load(path: &Path, lib: Option<&Path>, threads: usize) -> Result<SegmentModel, ModelError> {
         let runtime = runtime(lib)?;
         let origin = path.display().to_string();
@@ -286,7 +286,7 @@ impl SegmentModel {
         }
         let session = new_session(runtime, &bytes, threads).map_err(|e| ModelError::new(format!("{origin} is not an ONNX model ONNX Runtime can load: {e}")))?;
         let card = check_interface(&session, &origin)?;
-        let halo = (card.receptive_field - 1) / 2;
+        let halo = card.receptive_field.saturating_sub(1) / 2;
         Ok(SegmentModel {
             card,
             origin,
@@ -325,10 +325,11 @@ impl SegmentModel {
     }
 
     /// Class probabilities `[frames][classes]` of a motion image: whole when it has at most
-    /// `max_whole_frames` frames, else exactly chunked (module doc).
+    /// `max_whole_frames` frames, else exactly chunked (module doc). Only DT-FCN models are
+    /// chunked; the other families always run the whole take (their memory grows with it).
     pub fn predict(&self, image: &MotionImage) -> Result<Vec<f32>, ModelError> {
         self.check_image(image)?;
-        if image.frames <= self.options.max_whole_frames {
+        if image.frames <= self.options.max_whole_frames || !self.take_normalized() {
             self.predict_whole(image)
         } else {
             self.predict_chunked(image, self.options.chunk_frames)
@@ -342,12 +343,13 @@ impl SegmentModel {
     }
 
     /// [`predict`](Self::predict) in chunks of `chunk_frames` core frames, whatever the take's
-    /// length (two passes; equal to the whole-take result up to float rounding).
+    /// length (two passes; equal to the whole-take result up to float rounding). A model other
+    /// than DT-FCN runs the whole take.
     pub fn predict_chunked(&self, image: &MotionImage, chunk_frames: usize) -> Result<Vec<f32>, ModelError> {
         self.check_image(image)?;
         let t = image.frames;
         let core = chunk_frames.max(1);
-        if core >= t {
+        if core >= t || !self.take_normalized() {
             return self.predict_whole(image);
         }
         // (core start, core end, window start, window end)
@@ -377,6 +379,11 @@ impl SegmentModel {
             probabilities.extend_from_slice(&out.probabilities[(c0 - w0) * classes..(c1 - w0) * classes]);
         }
         Ok(probabilities)
+    }
+
+    /// Whether the graph normalizes by the whole take (DT-FCN: `norm_max` in, `frame_max` out).
+    fn take_normalized(&self) -> bool {
+        self.card.architecture.kind == ArchKind::Dtfcn
     }
 
     fn check_image(&self, image: &MotionImage) -> Result<(), ModelError> {
@@ -417,22 +424,30 @@ impl SegmentModel {
         // A view on our buffer: ONNX Runtime reads it in place, no copy.
         let x = TensorRef::from_array_view(([1usize, 3, h, frames], input)).map_err(&err)?;
         let given = [norm_max.unwrap_or(-1.0)];
-        let m = TensorRef::from_array_view(([1usize], &given[..])).map_err(&err)?;
-        let outputs = session.run(ort::inputs![INPUT => x, NORM_MAX => m]).map_err(&err)?;
-        let (Some(p), Some(fm)) = (outputs.get(PROBABILITIES), outputs.get(FRAME_MAX)) else {
-            return Err(ModelError::new(format!("{}: the run returned no {PROBABILITIES} or {FRAME_MAX}", self.origin)));
+        let outputs = if self.take_normalized() {
+            let m = TensorRef::from_array_view(([1usize], &given[..])).map_err(&err)?;
+            session.run(ort::inputs![INPUT => x, NORM_MAX => m]).map_err(&err)?
+        } else {
+            session.run(ort::inputs![INPUT => x]).map_err(&err)?
+        };
+        let Some(p) = outputs.get(PROBABILITIES) else {
+            return Err(ModelError::new(format!("{}: the run returned no {PROBABILITIES}", self.origin)));
         };
         let (_, p) = p.try_extract_tensor::<f32>().map_err(&err)?;
-        let (_, fm) = fm.try_extract_tensor::<f32>().map_err(&err)?;
-        if p.len() != frames * classes || fm.len() != frames {
+        let frame_max = match outputs.get(FRAME_MAX) {
+            Some(fm) if self.take_normalized() => fm.try_extract_tensor::<f32>().map_err(&err)?.1.to_vec(),
+            _ if self.take_normalized() => return Err(ModelError::new(format!("{}: the run returned no {FRAME_MAX}", self.origin))),
+            _ => vec![0.0; frames],
+        };
+        if p.len() != frames * classes || frame_max.len() != frames {
             return Err(ModelError::new(format!(
                 "{}: the model returned {} probabilities and {} frame maxima for {frames} frames of {classes} classes",
                 self.origin,
                 p.len(),
-                fm.len()
+                frame_max.len()
             )));
         }
-        Ok(RunOutput { probabilities: p.to_vec(), frame_max: fm.to_vec() })
+        Ok(RunOutput { probabilities: p.to_vec(), frame_max })
     }
 }
 
@@ -441,7 +456,8 @@ fn new_session(runtime: &Runtime, bytes: &[u8], threads: usize) -> ort::Result<S
     builder.commit_from_memory(bytes)
 }
 
-/// The card of a loaded session, after checking the graph's interface against it.
+/// The card of a loaded session, after checking the graph's interface against it. Every model
+/// has `motion_image` and `probabilities`; a DT-FCN also has `norm_max` and `frame_max`.
 fn check_interface(session: &Session, origin: &str) -> Result<ModelCard, ModelError> {
     let bad = |msg: String| ModelError::new(format!("{origin}: {msg}; it is not a motionlake segmentation model"));
     let names = |v: &[ort::value::Outlet]| v.iter().map(|o| o.name().to_string()).collect::<Vec<_>>().join(", ");
@@ -453,17 +469,11 @@ fn check_interface(session: &Session, origin: &str) -> Result<ModelCard, ModelEr
     let image_shape = tensor_shape(input.dtype()).filter(|s| s.len() == 4).ok_or_else(|| {
         bad(format!("input '{INPUT}' is {}, not a float tensor of rank 4 [1, 3, H, frames]", input.dtype()))
     })?;
-    // An input backed by an initializer is listed by ONNX Runtime as an overridable initializer,
-    // not as an input.
-    if !session.overridable_initializers().iter().any(|o| o.name() == NORM_MAX) && !session.inputs().iter().any(|o| o.name() == NORM_MAX) {
-        return Err(bad(format!("it has no input '{NORM_MAX}' (inputs: {})", names(session.inputs()))));
-    }
     let output = |name: &str, rank: usize| {
         let o = session.outputs().iter().find(|o| o.name() == name).ok_or_else(|| bad(format!("it has no output '{name}' (outputs: {})", names(session.outputs()))))?;
         tensor_shape(o.dtype()).filter(|s| s.len() == rank).map(<[i64]>::to_vec).ok_or_else(|| bad(format!("output '{name}' is {}, not a float tensor of rank {rank}", o.dtype())))
     };
     let probabilities = output(PROBABILITIES, 3)?;
-    output(FRAME_MAX, 2)?;
 
     let metadata = session.metadata().map_err(|e| ModelError::new(format!("{origin}: cannot read its metadata: {e}")))?;
     let text = metadata.custom(CARD_KEY).ok_or_else(|| {
@@ -472,6 +482,14 @@ fn check_interface(session: &Session, origin: &str) -> Result<ModelCard, ModelEr
     let card: ModelCard = serde_json::from_str(&text).map_err(|e| ModelError::new(format!("{origin}: the model card in '{CARD_KEY}' is not valid: {e}")))?;
     card.validate().map_err(|e| ModelError::new(format!("{origin}: {e}")))?;
     let arch = &card.architecture;
+    if arch.kind == ArchKind::Dtfcn {
+        // An input backed by an initializer is listed by ONNX Runtime as an overridable
+        // initializer, not as an input.
+        if !session.overridable_initializers().iter().any(|o| o.name() == NORM_MAX) && !session.inputs().iter().any(|o| o.name() == NORM_MAX) {
+            return Err(bad(format!("it has no input '{NORM_MAX}' (inputs: {})", names(session.inputs()))));
+        }
+        output(FRAME_MAX, 2)?;
+    }
     if image_shape[1] != 3 || image_shape[2] != arch.height as i64 {
         return Err(ModelError::new(format!(
             "{origin}: input '{INPUT}' has shape {image_shape:?}, but the card says [1, 3, {}, frames]",

@@ -12,7 +12,9 @@ use std::collections::{BTreeMap, HashSet};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::dtfcn::{image_input, Architecture, DtFcn, LossStats, Network, IGNORE_TARGET};
+use super::arch::Architecture;
+use super::dtfcn::{image_input, LossStats, IGNORE_TARGET};
+use super::net::Model;
 use super::ModelError;
 use crate::features::MotionImage;
 use crate::labels::eval::{classes_per_frame, evaluate, Metrics, TakeFrames};
@@ -193,17 +195,29 @@ pub struct TrainOptions {
     pub beta2: f64,
     /// Adam's ε.
     pub epsilon: f64,
-    /// Dropout before the classifier (0.5 in the thesis).
-    pub dropout: f64,
+    /// Dropout rate where the architecture drops (DT-FCN: before the classifier, 0.5 in the
+    /// thesis); `None` takes the architecture's default ([`super::ArchKind::default_dropout`]).
+    pub dropout: Option<f64>,
+    /// Class-balanced frames (thesis §5.2.2): every epoch, each class scores only as many
+    /// randomly chosen frames as the rarest class has; the others carry no loss that epoch.
+    #[serde(default)]
+    pub balance: bool,
     /// Seed of weights, shuffling, dropout and the split.
     pub seed: u64,
     /// Evaluate the held-out takes every this many epochs (and after the last).
     pub eval_every: usize,
 }
 
+impl TrainOptions {
+    /// The dropout rate for `architecture`: the one asked for, else its default.
+    pub fn dropout_for(&self, architecture: &Architecture) -> f64 {
+        self.dropout.unwrap_or_else(|| architecture.kind.default_dropout())
+    }
+}
+
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { epochs: 100, batch: 8, learning_rate: 1e-3, beta1: 0.9, beta2: 0.999, epsilon: 1e-8, dropout: 0.5, seed: 1, eval_every: 1 }
+        TrainOptions { epochs: 100, batch: 8, learning_rate: 1e-3, beta1: 0.9, beta2: 0.999, epsilon: 1e-8, dropout: None, balance: false, seed: 1, eval_every: 1 }
     }
 }
 
@@ -224,22 +238,22 @@ pub struct EpochReport {
 
 /// Adam (Kingma & Ba 2015), with the bias correction folded into the step size.
 struct Adam {
-    m: Network<f32>,
-    v: Network<f32>,
+    m: Model,
+    v: Model,
     t: i32,
 }
 
 impl Adam {
-    fn new(net: &DtFcn) -> Adam {
+    fn new(net: &Model) -> Adam {
         Adam { m: net.zeros_like(), v: net.zeros_like(), t: 0 }
     }
 
-    fn step(&mut self, net: &mut DtFcn, grad: &DtFcn, o: &TrainOptions) {
+    fn step(&mut self, net: &mut Model, grad: &Model, o: &TrainOptions) {
         self.t += 1;
         let (b1, b2) = (o.beta1, o.beta2);
         let alpha = (o.learning_rate * (1.0 - b2.powi(self.t)).sqrt() / (1.0 - b1.powi(self.t))) as f32;
         let (b1, b2, eps) = (b1 as f32, b2 as f32, o.epsilon as f32);
-        let params = net.parameters_mut().zip(grad.parameters()).zip(self.m.parameters_mut().zip(self.v.parameters_mut()));
+        let params = net.parameters_mut().into_iter().zip(grad.parameters()).zip(self.m.parameters_mut().into_iter().zip(self.v.parameters_mut()));
         for ((p, g), (m, v)) in params {
             for (((p, &g), m), v) in p.iter_mut().zip(g).zip(m.iter_mut()).zip(v.iter_mut()) {
                 *m = b1 * *m + (1.0 - b1) * g;
@@ -251,19 +265,22 @@ impl Adam {
 }
 
 /// The loss and gradient of one batch (mean over its scored frames), computed on the rayon pool.
-pub fn batch_gradient(net: &DtFcn, batch: &[&Example], dropout: Option<(u64, f64)>) -> Result<(DtFcn, LossStats), ModelError> {
-    let scored: usize = batch.iter().map(|e| e.scored()).sum();
+/// `targets` replaces the examples' own targets when given (one per example, e.g. balanced).
+pub fn batch_gradient(net: &Model, batch: &[&Example], targets: Option<&[&[i32]]>, dropout: Option<(u64, f64)>) -> Result<(Model, LossStats), ModelError> {
+    let target_of = |k: usize| targets.and_then(|t| t.get(k).copied()).unwrap_or(&batch[k].targets);
+    let scored: usize = (0..batch.len()).map(|k| target_of(k).iter().filter(|&&t| t != IGNORE_TARGET).count()).sum();
     if scored == 0 {
         return Ok((net.zeros_like(), LossStats::default()));
     }
     let scale = 1.0 / scored as f64;
-    let parts: Vec<(DtFcn, LossStats)> = batch
-        .par_iter()
-        .map(|ex| {
+    let parts: Vec<(Model, LossStats)> = (0..batch.len())
+        .into_par_iter()
+        .map(|k| {
+            let ex = batch[k];
             let mut grad = net.zeros_like();
             let mut rng = dropout.map(|(seed, _)| take_rng(seed, &ex.sequence_id));
             let d = rng.as_mut().zip(dropout.map(|(_, p)| p));
-            let stats = net.loss_and_gradient(&ex.input, ex.frames, &ex.targets, scale, d, &mut grad)?;
+            let stats = net.loss_and_gradient(&ex.input, ex.frames, target_of(k), scale, d, &mut grad)?;
             Ok((grad, stats))
         })
         .collect::<Result<_, ModelError>>()?;
@@ -280,15 +297,43 @@ pub fn batch_gradient(net: &DtFcn, batch: &[&Example], dropout: Option<(u64, f64
     Ok((grad, stats))
 }
 
+/// Class-balanced targets (thesis §5.2.2): per class, `S_min` frames drawn at random from all
+/// of the examples' frames of that class, where `S_min` is the rarest present class's count;
+/// every other frame becomes [`IGNORE_TARGET`].
+pub fn balanced_targets(examples: &[&Example], classes: usize, rng: &mut SplitMix64) -> Vec<Vec<i32>> {
+    let mut frames_of: Vec<Vec<(usize, usize)>> = vec![Vec::new(); classes];
+    for (e, ex) in examples.iter().enumerate() {
+        for (t, &c) in ex.targets.iter().enumerate() {
+            if c != IGNORE_TARGET {
+                if let Some(list) = frames_of.get_mut(c as usize) {
+                    list.push((e, t));
+                }
+            }
+        }
+    }
+    let s_min = frames_of.iter().map(Vec::len).filter(|&n| n > 0).min().unwrap_or(0);
+    let mut out: Vec<Vec<i32>> = examples.iter().map(|ex| vec![IGNORE_TARGET; ex.frames]).collect();
+    for (c, list) in frames_of.iter_mut().enumerate() {
+        // A partial Fisher-Yates shuffle: the first s_min are a uniform sample.
+        for i in 0..s_min.min(list.len()) {
+            let j = i + rng.below((list.len() - i) as u64) as usize;
+            list.swap(i, j);
+            let (e, t) = list[i];
+            out[e][t] = c as i32;
+        }
+    }
+    out
+}
+
 /// Arg-max class per frame.
-pub fn predict_classes(net: &DtFcn, ex: &Example) -> Result<Vec<usize>, ModelError> {
+pub fn predict_classes(net: &Model, ex: &Example) -> Result<Vec<usize>, ModelError> {
     let p = net.forward(&ex.input, ex.frames)?;
-    let c = net.architecture.classes;
+    let c = net.architecture().classes;
     Ok((0..ex.frames).map(|t| (0..c).fold(0, |b, k| if p[k * ex.frames + t] > p[b * ex.frames + t] { k } else { b })).collect())
 }
 
 /// Predicted (candidate) against target (reference) classes of every example, in order.
-pub fn predict_takes(net: &DtFcn, examples: &[&Example]) -> Result<Vec<TakeFrames>, ModelError> {
+pub fn predict_takes(net: &Model, examples: &[&Example]) -> Result<Vec<TakeFrames>, ModelError> {
     examples
         .par_iter()
         .map(|ex| {
@@ -303,7 +348,7 @@ pub fn predict_takes(net: &DtFcn, examples: &[&Example]) -> Result<Vec<TakeFrame
 }
 
 /// Segmentation metrics of `net` on `examples` (reference = their targets).
-pub fn evaluate_examples(net: &DtFcn, examples: &[&Example], classes: &[String]) -> Result<Metrics, ModelError> {
+pub fn evaluate_examples(net: &Model, examples: &[&Example], classes: &[String]) -> Result<Metrics, ModelError> {
     Ok(evaluate(&predict_takes(net, examples)?, classes))
 }
 
@@ -332,21 +377,24 @@ pub fn train(
     holdout: &[&Example],
     options: &TrainOptions,
     mut on_epoch: impl FnMut(&EpochReport),
-) -> Result<(DtFcn, Vec<EpochReport>), ModelError> {
+) -> Result<(Model, Vec<EpochReport>), ModelError> {
     if train.is_empty() {
         return Err(ModelError::new("no training takes"));
     }
     if options.batch == 0 || options.epochs == 0 {
         return Err(ModelError::new("epochs and batch must be at least 1"));
     }
-    if !(0.0..1.0).contains(&options.dropout) {
-        return Err(ModelError::new(format!("dropout must be in [0, 1), not {}", options.dropout)));
+    let dropout = options.dropout_for(&architecture);
+    if !(0.0..1.0).contains(&dropout) {
+        return Err(ModelError::new(format!("dropout must be in [0, 1), not {dropout}")));
     }
     let inputs = architecture.input_channels();
     if let Some(bad) = train.iter().chain(holdout).find(|e| e.input.len() != inputs * e.frames) {
         return Err(ModelError::new(format!("take {} has {}-row images; the network reads {}", bad.sequence_id, bad.input.len() / bad.frames.max(1) / 3, architecture.height)));
     }
-    let mut net = DtFcn::new(architecture, options.seed)?;
+    let classes = architecture.classes;
+    let mut net = Model::new(architecture, options.seed)?;
+    let mut balance_rng = SplitMix64::new(options.seed ^ 0xBA1A_2CE5_u64);
     let mut adam = Adam::new(&net);
     let mut shuffle = SplitMix64::new(options.seed ^ 0x5EED_0F0F_u64);
     let started = std::time::Instant::now();
@@ -357,11 +405,13 @@ pub fn train(
             order.swap(i, shuffle.below(i as u64 + 1) as usize);
         }
         let mut stats = LossStats::default();
+        let balanced = options.balance.then(|| balanced_targets(train, classes, &mut balance_rng));
         for (step, chunk) in order.chunks(options.batch).enumerate() {
             let batch: Vec<&Example> = chunk.iter().map(|&i| train[i]).collect();
+            let targets: Option<Vec<&[i32]>> = balanced.as_ref().map(|b| chunk.iter().map(|&i| b[i].as_slice()).collect());
             let dropout_seed = options.seed ^ ((epoch as u64) << 32) ^ step as u64;
-            let dropout = (options.dropout > 0.0).then_some((dropout_seed, options.dropout));
-            let (grad, s) = batch_gradient(&net, &batch, dropout)?;
+            let dropout = (dropout > 0.0).then_some((dropout_seed, dropout));
+            let (grad, s) = batch_gradient(&net, &batch, targets.as_deref(), dropout)?;
             if !s.loss_sum.is_finite() {
                 return Err(ModelError::new(format!("the loss diverged at epoch {epoch} (not finite)")));
             }
@@ -390,14 +440,14 @@ pub fn describe(examples: &[&Example]) -> BTreeMap<&'static str, serde_json::Val
 }
 
 /// The card of a network trained on images made with `image`, classes from `map`.
-pub fn model_card(net: &DtFcn, map: &LabelMap, image: &ImageSettings, training: serde_json::Value) -> super::ModelCard {
+pub fn model_card(net: &Model, map: &LabelMap, image: &ImageSettings, training: serde_json::Value) -> super::ModelCard {
     super::ModelCard {
         format: super::card::CARD_FORMAT.to_string(),
         model_id: String::new(),
         labels: map.classes.clone(),
         label_map: map.name.clone(),
-        architecture: net.architecture.clone(),
-        receptive_field: net.architecture.receptive_field(),
+        architecture: net.architecture().clone(),
+        receptive_field: net.architecture().receptive_field(),
         canonical_joints: crate::features::CanonicalJoint::ALL.iter().map(|j| j.id().to_string()).collect(),
         image_frame: image.frame.clone(),
         image_scaling: image.scaling.clone(),

@@ -152,3 +152,21 @@ pub fn assert_same_lake(got: &motionlake::lake::Lake, want: &motionlake::lake::L
     }
 }
 
+
+/// A card for an untrained network of `arch` (classes named `class0`, ...).
+pub fn card_for(arch: &motionlake::model::Architecture) -> motionlake::model::ModelCard {
+    motionlake::model::ModelCard {
+        format: motionlake::model::card::CARD_FORMAT.to_string(),
+        model_id: String::new(),
+        labels: (0..arch.classes).map(|c| format!("class{c}")).collect(),
+        label_map: "test-random".to_string(),
+        architecture: arch.clone(),
+        receptive_field: arch.receptive_field(),
+        canonical_joints: (0..19).map(|j| format!("joint{j}")).collect(),
+        image_frame: "body".to_string(),
+        image_scaling: "per_take".to_string(),
+        dataset_ranges: None,
+        training: serde_json::json!({ "note": "randomly initialized, untrained" }),
+        motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
+    }
+}
