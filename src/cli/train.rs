@@ -33,7 +33,7 @@ use serde_json::json;
 ///
 ///   dtfcn       DT-FCN (above)                                    663,562   RF 243
 ///   ffn         Dense-FFN, one frame: 672 -> 512 -> 512 -> C      612,362   RF 1
-///   edtcn       Lea et al.'s encoder-decoder TCN, kernel 25     1,613,770   RF 151
+///   edtcn       Lea et al.'s encoder-decoder TCN, kernel 25     1,613,770   RF 148
 ///   dilatedtcn  Lea et al.'s causal dilated TCN, 4 x 6 blocks       388,874   RF 254
 ///   bilstm      bidirectional LSTM, 64 units per direction        378,634   whole take
 ///
@@ -66,6 +66,9 @@ use serde_json::json;
 ///   motionlake train --config pipelines/train-sample.toml
 ///
 ///   motionlake train --lake lake --labels noise:r30 --folds 7 --epochs 100 --report cv.json
+///
+///   motionlake train --lake lake --arch bilstm --folds 3 --epochs 60 -o bilstm.onnx
+///   motionlake train --lake lake --arch dtfcn --input-range symmetric --folds 3 --epochs 20
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct TrainArgs {

@@ -17,7 +17,7 @@
 //!   (64, 96 | 96, 64). Lea pad every sequence to one fixed length divisible by 4; here pooling
 //!   keeps an odd last frame on its own (ONNX `ceil_mode`) and the decoder's output is cropped
 //!   to the take's length, so any length works. The thesis quotes a receptive field of 49; the
-//!   network as described sees 151 frames ([`Plan::receptive_field`] computes it).
+//!   network as described sees 148 frames ([`Plan::receptive_field`] computes it).
 //! - **DilatedTCN** (Lea et al. 2017): a causal width-2 input conv to 64 filters, then 4 stacks
 //!   of 6 residual blocks with dilations 1, 2, …, 32. A block is causal conv (width 2) → ReLU →
 //!   channel normalization → spatial dropout → 1 × 1 conv, added to its input (residual) and
