@@ -19,6 +19,7 @@
 //! A bad file becomes a `sequences` row with status 'error'; only lake failures stop the run.
 
 mod commit;
+mod staging;
 
 pub use commit::commit;
 
@@ -244,42 +245,7 @@ struct Counts {
     failures: Vec<FailedFile>,
 }
 
-/// A new run id: UTC time to the second plus the process id, sortable and unique per machine.
-pub fn new_run_id() -> String {
-    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    format!("{}-{}-{:03}", utc_compact(now.as_secs() as i64), std::process::id(), now.subsec_millis())
-}
-
-fn utc_parts(secs: i64) -> (i64, u32, u32, i64, i64, i64) {
-    let (y, m, d) = civil_from_days(secs.div_euclid(86_400));
-    let t = secs.rem_euclid(86_400);
-    (y, m, d, t / 3600, t / 60 % 60, t % 60)
-}
-
-fn utc_compact(secs: i64) -> String {
-    let (y, m, d, h, min, s) = utc_parts(secs);
-    format!("{y:04}{m:02}{d:02}T{h:02}{min:02}{s:02}Z")
-}
-
-/// A time as RFC 3339 UTC to the millisecond, e.g. `2026-12-12T14:49:48.123Z`.
-pub fn utc_timestamp(t: std::time::SystemTime) -> String {
-    let since = t.duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    let (y, m, d, h, min, s) = utc_parts(since.as_secs() as i64);
-    format!("{y:04}-{m:02}-{d:02}T{h:02}:{min:02}:{s:02}.{:03}Z", since.subsec_millis())
-}
-
-/// Days since 1970-01-01 to (year, month, day), proleptic Gregorian (Howard Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (yoe + era * 400 + (m <= 2) as i64, m, d)
-}
+pub use crate::lake::clock::{new_run_id, utc_timestamp};
 
 /// The stable id of a take: BLAKE3 of source path and clip.
 pub fn sequence_id(source_path: &str, clip: &str) -> String {
@@ -292,10 +258,19 @@ pub fn sequence_id(source_path: &str, clip: &str) -> String {
 
 /// Indexes `roots` into the lake at `lake_dir`: reads new and changed files, retracts changed and
 /// deleted ones, and publishes the result atomically (shard 1/1 staged, then committed).
+///
+/// The run stages into `.lake/staging/<run>/`, a directory no other run touches, so several
+/// runs may index into one lake at once; each takes the lake's lock only to commit. Staging
+/// left behind by a killed run is removed by the next run.
 pub fn run(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
     let started = Instant::now();
-    stage(roots, lake_dir, options, Shard::WHOLE, progress)?;
-    let mut summary = commit(lake_dir)?;
+    let lake = Lake::open(lake_dir)?;
+    staging::remove_orphans(&lake.root().join(crate::lake::META_DIR).join(staging::PRIVATE))?;
+    let run_id = lake.fresh_run_id();
+    let area = staging::Claim::take(lake.root().join(crate::lake::META_DIR).join(staging::PRIVATE).join(&run_id))?;
+    stage_into(roots, &lake, options, Shard::WHOLE, area.dir(), &run_id, progress)?;
+    let mut summary = commit::commit_dir(&lake, area.dir())?;
+    area.release()?;
     summary.shard = Shard::WHOLE.to_string();
     summary.seconds = started.elapsed().as_secs_f64();
     summary.mb_per_s = summary.bytes as f64 / 1e6 / summary.seconds.max(1e-9);
@@ -334,25 +309,34 @@ pub(crate) fn shard_dir(lake: &Lake, shard: Shard) -> PathBuf {
 /// Stages shard `shard` of a run over `roots`: plans against the current manifest, indexes the
 /// shard's new and changed files into `.lake/shards/<K>of<N>/`, and writes its plan. Nothing is
 /// published; [`commit`] does that once every shard is staged.
+///
+/// Two processes staging the same shard of one lake take turns (the second waits, then stages
+/// it again); a killed stage is staged again by the next.
 pub fn stage(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, shard: Shard, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
-    let started = Instant::now();
-    let crawl = crawl::crawl(roots)?;
     let lake = Lake::open(lake_dir)?;
-    let run_id = new_run_id();
-    let dir = shard_dir(&lake, shard);
+    let area = staging::Claim::take(shard_dir(&lake, shard))?;
+    let summary = stage_into(roots, &lake, options, shard, area.dir(), &lake.fresh_run_id(), progress)?;
+    // The shard stays staged for `commit`; the claim's lock goes with this process.
+    drop(area);
+    Ok(summary)
+}
+
+/// Stages `shard` of `roots` into `dir` (claimed and empty) as run `run_id`.
+fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Shard, dir: &Path, run_id: &str, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
+    let started = Instant::now();
+    let lake_dir = lake.root();
+    let crawl = crawl::crawl(roots)?;
     let io = |op: &'static str, path: &Path| {
         let path = path.to_path_buf();
         move |source| IndexError::Lake(LakeError::Io { op, path, source })
     };
-    if dir.exists() {
-        // A killed or superseded stage of this shard: start it again.
-        std::fs::remove_dir_all(&dir).map_err(io("removing", &dir))?;
-    }
     for table in TABLES {
         std::fs::create_dir_all(dir.join(table)).map_err(io("creating", &dir))?;
     }
-    let fingerprint = manifest::fingerprint(&lake)?;
-    let known = manifest::read(&lake)?;
+    // One published version for the plan, whatever other writers publish meanwhile.
+    let lake = &lake.pinned()?;
+    let fingerprint = manifest::fingerprint(lake)?;
+    let known = manifest::read(lake)?;
     let settings = options.settings_hash();
     let root_names: Vec<String> = roots.iter().map(|r| crawl::display_path(r)).collect();
     let mut todo: Vec<(&SourceFile, Option<&ManifestRow>)> = Vec::new();
@@ -382,7 +366,7 @@ pub fn stage(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, shard: 
     let jobs = if options.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { options.jobs };
     let bytes: u64 = todo.iter().map(|(f, _)| f.size).sum();
     progress.set_length(bytes);
-    let work = Work { files: todo, problems, dir: &dir, run_id: &run_id, settings: &settings, lake: &lake, known: &known };
+    let work = Work { files: todo, problems, dir, run_id, settings: &settings, lake, known: &known };
     let counts = index_files(&work, options, jobs, progress)?;
     progress.finish_and_clear();
     let seconds = started.elapsed().as_secs_f64();
@@ -402,7 +386,7 @@ pub fn stage(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, shard: 
     retract.sort();
     retract.dedup();
     let summary = IndexSummary {
-        run_id: run_id.clone(),
+        run_id: run_id.to_string(),
         lake: crawl::display_path(lake_dir),
         shard: shard.to_string(),
         files: (work.files.len() + work.problems.len()) as u64,

@@ -70,7 +70,7 @@ fn hand_made_labels_give_exactly_the_expected_graph() {
     let map = NodeMap::builtin().unwrap();
     let mut sides = HashMap::new();
     sides.insert(("b".to_string(), 40), Side::Right);
-    let g = graph::build("hand", &hand_made(), &map, &HashMap::new(), &sides, &GraphOptions::default()).unwrap();
+    let g = graph::build("hand", &hand_made(), &map, &HashMap::new(), &sides, &HashMap::new(), &GraphOptions::default()).unwrap();
     let nodes: Vec<(&str, usize)> = g.nodes.iter().map(|n| (n.node.as_str(), n.clip_count)).collect();
     assert_eq!(
         nodes,
@@ -109,18 +109,18 @@ fn hand_made_labels_give_exactly_the_expected_graph() {
 
     // Filters drop clips and break chains: the 2-frame right step goes, and with it the
     // turn → right and right → left transitions of take b.
-    let g = graph::build("hand", &hand_made(), &map, &HashMap::new(), &sides, &GraphOptions { min_frames: 3, min_confidence: None }).unwrap();
+    let g = graph::build("hand", &hand_made(), &map, &HashMap::new(), &sides, &HashMap::new(), &GraphOptions { min_frames: 3, min_confidence: None }).unwrap();
     assert_eq!(g.segments_filtered, 1);
     assert!(g.edge("walk:turnRightLeftStance", "walk:rightStance").is_none());
     assert_eq!(g.edge("walk:rightStance", "walk:leftStance").unwrap().count, 1);
     // Without a known side, the turn goes to the map's `unknown` node.
-    let g = graph::build("hand", &hand_made(), &map, &HashMap::new(), &HashMap::new(), &GraphOptions::default()).unwrap();
+    let g = graph::build("hand", &hand_made(), &map, &HashMap::new(), &HashMap::new(), &HashMap::new(), &GraphOptions::default()).unwrap();
     assert!(g.node("walk:turnLeftRightStance").is_some());
 
     // Confidence filtering, and mean confidence per node.
     let mut takes = BTreeMap::new();
     takes.insert("c".to_string(), vec![row("c", "left_step", 0, 10, Some(0.9)), row("c", "right_step", 10, 20, Some(0.4)), row("c", "left_step", 20, 30, Some(0.7))]);
-    let g = graph::build("m", &takes, &map, &HashMap::new(), &HashMap::new(), &GraphOptions { min_frames: 1, min_confidence: Some(0.5) }).unwrap();
+    let g = graph::build("m", &takes, &map, &HashMap::new(), &HashMap::new(), &HashMap::new(), &GraphOptions { min_frames: 1, min_confidence: Some(0.5) }).unwrap();
     assert_eq!(g.clips.len(), 2);
     assert!(g.edges.is_empty(), "the dropped right step breaks left → right → left");
     assert!((g.node("walk:leftStance").unwrap().mean_confidence.unwrap() - 0.8).abs() < 1e-6);
@@ -129,12 +129,12 @@ fn hand_made_labels_give_exactly_the_expected_graph() {
 #[test]
 fn garbage_inputs_give_clear_errors() {
     let map = NodeMap::builtin().unwrap();
-    let e = graph::build("empty", &BTreeMap::new(), &map, &HashMap::new(), &HashMap::new(), &GraphOptions::default()).unwrap_err().to_string();
+    let e = graph::build("empty", &BTreeMap::new(), &map, &HashMap::new(), &HashMap::new(), &HashMap::new(), &GraphOptions::default()).unwrap_err().to_string();
     assert!(e.contains("no segments"), "{e}");
     let small = NodeMap::parse("[nodes]\nnone = \"walk:idle\"\n", "small.toml").unwrap();
-    let e = graph::build("hand", &hand_made(), &small, &HashMap::new(), &HashMap::new(), &GraphOptions::default()).unwrap_err().to_string();
+    let e = graph::build("hand", &hand_made(), &small, &HashMap::new(), &HashMap::new(), &HashMap::new(), &GraphOptions::default()).unwrap_err().to_string();
     assert!(e.contains("'begin_left_step' is not in the node map"), "{e}");
-    let e = graph::build("hand", &hand_made(), &map, &HashMap::new(), &HashMap::new(), &GraphOptions { min_frames: 1000, min_confidence: None }).unwrap_err().to_string();
+    let e = graph::build("hand", &hand_made(), &map, &HashMap::new(), &HashMap::new(), &HashMap::new(), &GraphOptions { min_frames: 1000, min_confidence: None }).unwrap_err().to_string();
     assert!(e.contains("filtered out"), "{e}");
 }
 
@@ -171,7 +171,9 @@ fn sample_takes_export_clips_that_reindex_to_the_source_positions_and_a_valid_pa
     let out = tmp.path().join("out");
     let options = ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap();
     let summary = exports::export(&lake, &options, &out, &ProgressBar::hidden()).unwrap();
-    assert!(summary.problems.is_empty(), "{:?}", summary.problems);
+    // Every take exported; the only problem rows are Stage-A clips set aside for DFKI's builder.
+    assert!(summary.problems.iter().all(|p| p.stage == exports::STAGE_A), "{:?}", summary.problems);
+    assert_eq!(summary.failures(), 0);
     assert!(summary.package_problems.is_empty(), "{:?}", summary.package_problems);
     for f in ["graph.json", "graph.svg", "segments.csv", "problems.csv", "motion_graph.zip", "motion_graph/graph_definition.json", "motion_graph/skeleton.json"] {
         assert!(out.join(f).is_file(), "{f} missing");
@@ -416,8 +418,11 @@ fn a_missing_source_file_is_a_problem_row_not_a_failure() {
     contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
     fs::write(src.join("16_34.bvh"), "changed").unwrap();
     let summary = exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap(), &tmp.path().join("out"), &ProgressBar::hidden()).unwrap();
-    assert_eq!(summary.problems.len(), 1, "{:?}", summary.problems);
-    assert!(summary.problems[0].message.contains("changed since it was indexed"));
+    // Beside Stage-A clips kept out for DFKI's builder, one problem: the file.
+    let read: Vec<_> = summary.problems.iter().filter(|p| p.stage != exports::STAGE_A).collect();
+    assert_eq!(summary.failures(), 1);
+    assert_eq!(read.len(), 1, "{:?}", summary.problems);
+    assert!(read[0].message.contains("changed since it was indexed"));
     assert!(summary.clips_written > 0);
     let csv = fs::read_to_string(tmp.path().join("out/problems.csv")).unwrap();
     assert!(csv.contains("16_34.bvh"));

@@ -85,7 +85,7 @@ pub struct EvalArgs {
 
 /// Runs `eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake)?;
+    let lake = Lake::open(&args.lake)?.pinned()?;
     let map = LabelMap::load(&args.label_map)?;
     let only = super::labels::selected(&lake, &args.sequence)?;
     let reference = SourceRef::in_table(args.reference_table.clone(), args.reference.clone());

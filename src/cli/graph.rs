@@ -22,13 +22,16 @@ use motionlake::lake::Lake;
 ///   graph.svg             the graph drawn: nodes sized by clip count, edges by probability
 ///   segments.csv          every segment: file,frame_start,frame_end,label,confidence
 ///   mg/<action>_<primitive>/<clip>.bvh and <clip>_sections.json
-///                         the clips cut from the source files (hierarchy kept), with foot
-///                         contacts as sections: the input of Morphable Graphs' model builder
+///                         the clips cut from the source files, rooted at the pelvis and
+///                         written at --clip-fps, each step split at the swing foot's
+///                         lift-off: the input of DFKI's model builder, checked against
+///                         its rules before it is published
 ///   motion_graph/ and motion_graph.zip
 ///                         a Morphable Graphs package its loader opens (give it the path
 ///                         without .zip), validated against the loader's rules before
 ///                         it is published
-///   problems.csv          takes that could not be exported (path, stage, message)
+///   problems.csv          takes that could not be exported (path, stage, message), and
+///                         Stage-A clips kept out of mg/ and why (stage "stage-a")
 ///
 /// and publishes the lake tables graph_nodes, graph_edges and graph_clips. Clips keep the
 /// source files' hierarchy, so the files must still be where `motionlake index` read them
@@ -83,11 +86,17 @@ pub struct GraphArgs {
     #[arg(long, value_name = "ID")]
     pub skeleton: Option<String>,
 
+    /// The frame rate the Stage-A clips (mg/) are written at, so that short steps still have
+    /// the 20 frames DFKI's model builder needs; `native` keeps each take's own rate.
+    #[arg(long, value_name = "FPS", default_value = "120", value_parser = parse_clip_fps)]
+    pub clip_fps: ClipFps,
+
     /// The output folder (created if missing).
     #[arg(long, short, value_name = "OUT")]
     pub output: PathBuf,
 
-    /// Exit with status 1 when some takes could not be exported.
+    /// Exit with status 1 when some takes could not be exported (clips kept out of mg/ for
+    /// DFKI's builder do not count).
     #[arg(long)]
     pub strict: bool,
 
@@ -98,6 +107,21 @@ pub struct GraphArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
+}
+
+/// A `--clip-fps` value: a rate, or `None` for each take's own.
+pub type ClipFps = Option<f64>;
+
+/// Parses `--clip-fps`: a positive rate up to 1,000, or `native`.
+pub fn parse_clip_fps(text: &str) -> Result<ClipFps, String> {
+    if text == "native" {
+        return Ok(None);
+    }
+    let fps: f64 = text.parse().map_err(|_| format!("'{text}' is neither a frame rate nor 'native'"))?;
+    if !(fps > 0.0 && fps <= 1000.0) {
+        return Err(format!("'{text}': give a rate above 0 and up to 1000 fps, or 'native'"));
+    }
+    Ok(Some(fps))
 }
 
 /// The source a `--source` value names.
@@ -124,6 +148,7 @@ pub fn export_options(args: &GraphArgs) -> anyhow::Result<ExportOptions> {
         node_map,
         morphable: !args.no_clips,
         skeleton: args.skeleton.clone(),
+        clip_fps: args.clip_fps,
     })
 }
 
@@ -146,7 +171,7 @@ pub fn run(args: GraphArgs) -> anyhow::Result<ExitCode> {
     if !summary.package_problems.is_empty() {
         anyhow::bail!("the Morphable Graphs package breaks {} loader rule(s): {}", summary.package_problems.len(), summary.package_problems.join("; "));
     }
-    Ok(if args.strict && !summary.problems.is_empty() { ExitCode::from(super::EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
+    Ok(if args.strict && summary.failures() > 0 { ExitCode::from(super::EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })
 }
 
 /// The end-of-export summary.
@@ -172,18 +197,27 @@ pub fn print_summary(s: &ExportSummary) {
             let rest: usize = others[3..].iter().map(|o| o.1).sum();
             println!("  not in it: {rest} clips of {} more skeletons (--json lists them)", others.len() - 3);
         }
+        for f in &s.stage_a {
+            let sections = if f.sections == 0 { "no sections".to_string() } else { format!("{} sections", f.sections) };
+            let sections = format!("{sections} (lift-off inside {} of {} clips)", f.lift_offs[0], f.lift_offs[1]);
+            println!("  mg/{}: {} clips, {}..{} frames (median {}), {sections}", f.folder, f.clips, f.frames[0], f.frames[2], f.frames[1]);
+        }
+        println!("  every mg/ folder passes DFKI's model builder's rules (checked before publishing)");
         if s.clips_unsectioned > 0 {
-            println!("  {} clips whose foot contacts differ from the rest of their primitive's are in mg-unsectioned/", s.clips_unsectioned);
+            println!("  {} clips that do not fit their primitive's sections, or whose primitive is too short, are in mg-unsectioned/ (problems.csv says why)", s.clips_unsectioned);
+        }
+        if s.clips_not_written > 0 {
+            println!("  {} clips were not written to mg/ (fewer than 4 frames, or root motion DFKI's builder cannot see; problems.csv says which)", s.clips_not_written);
         }
         if !s.sections_omitted.is_empty() {
-            println!("  no sections for {} (fewer than 3 in 4 of their clips share one set of foot contacts)", s.sections_omitted.join(", "));
+            println!("  no sections for {} (fewer than 3 in 4 of their clips have a lift-off inside)", s.sections_omitted.join(", "));
         }
     }
     if let Some(e) = &s.picture_error {
         println!("no graph.svg: {e}");
     }
-    if !s.problems.is_empty() {
-        println!("{} takes could not be exported (see problems.csv), e.g. {}: {}", s.problems.len(), s.problems[0].path, s.problems[0].message);
+    if let Some(p) = s.problems.iter().find(|p| p.stage != exports::STAGE_A) {
+        println!("{} takes could not be exported (see problems.csv), e.g. {}: {}", s.failures(), p.path, p.message);
     }
     println!("wrote {}", s.out.display());
 }

@@ -41,6 +41,23 @@ pub struct Cli {
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
+
+    /// Give up after waiting SECONDS for another command's hold on the lake.
+    ///
+    /// Commands that write a lake (index, run, labels, segment, graph, compact, commit) may
+    /// run at the same time: each takes the lake's write lock to publish, and one that finds
+    /// it held says so once, naming the holder, and waits. By default it waits as long as it
+    /// takes; with this flag it exits with status 2 after SECONDS instead.
+    #[arg(long, global = true, value_name = "SECONDS", value_parser = parse_seconds)]
+    pub lock_timeout: Option<std::time::Duration>,
+}
+
+fn parse_seconds(text: &str) -> Result<std::time::Duration, String> {
+    let s: f64 = text.trim().parse().map_err(|_| format!("'{text}' is not a number of seconds"))?;
+    if !s.is_finite() || s < 0.0 || s > 1e9 {
+        return Err(format!("'{text}': give 0 to 1e9 seconds"));
+    }
+    Ok(std::time::Duration::from_secs_f64(s))
 }
 
 /// The subcommands.
@@ -89,6 +106,7 @@ pub fn progress_bar(quiet: bool, length: u64, template: &str) -> indicatif::Prog
 
 /// Runs one parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    motionlake::lake::set_lock_timeout(cli.lock_timeout);
     match cli.command {
         Command::Index(args) => index::run(args),
         Command::Render(args) => render::run(args),

@@ -260,7 +260,8 @@ pub fn run(args: QueryArgs) -> anyhow::Result<ExitCode> {
         eprintln!("motionlake: error: --format parquet needs -o FILE");
         return Ok(ExitCode::from(EXIT_FATAL));
     }
-    let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
+    // One published version for every table of the query, while writers publish new ones.
+    let lake = Lake::open(&args.lake).and_then(|l| l.pinned()).with_context(|| format!("opening lake {}", args.lake.display()))?;
     let mut ctx = SQLContext::new();
     let names = register(&lake, &mut ctx)?;
     if args.tables {

@@ -35,7 +35,7 @@ pub struct RangesArgs {
 }
 
 pub fn run(args: RangesArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake)?;
+    let lake = Lake::open(&args.lake)?.pinned()?;
     let takes = read::canonical_positions(&lake)?;
     let mut ids: Vec<&String> = takes.keys().collect();
     ids.sort();

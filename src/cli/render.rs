@@ -52,7 +52,7 @@ pub struct RenderArgs {
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake)?;
+    let lake = Lake::open(&args.lake)?.pinned()?;
     let sequences = read::sequences(&lake)?;
     let take = super::labels::find_take(&sequences, &args.sequence)?;
     let image = read::motion_image(&lake, &take.sequence_id)?

@@ -190,6 +190,13 @@ pub struct GraphStage {
     /// Cut clips and write the Morphable Graphs package.
     #[serde(default = "yes")]
     pub clips: bool,
+    /// The Stage-A clips' frame rate: a number, or "native".
+    #[serde(default = "default_clip_fps")]
+    pub clip_fps: String,
+}
+
+fn default_clip_fps() -> String {
+    "120".into()
 }
 
 fn default_source() -> String {
@@ -318,7 +325,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
             stages: timings,
             graph_svg: p.graph.as_ref().map(|g| g.output.join("graph.svg")).filter(|_| stages.contains(&"graph")),
         };
-        match Lake::open(&p.lake).map_err(anyhow::Error::from).and_then(|lake| report::write_report(&lake, &input, &report_path).map_err(anyhow::Error::from)) {
+        // Pinned: other writers may publish while the report reads its tables.
+        match Lake::open(&p.lake).and_then(|l| l.pinned()).map_err(anyhow::Error::from).and_then(|lake| report::write_report(&lake, &input, &report_path).map_err(anyhow::Error::from)) {
             Ok(_) => {
                 stages.push("report");
                 if !args.quiet {
@@ -427,6 +435,7 @@ fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Stage
             node_map: g.node_map.clone(),
             no_clips: !g.clips,
             skeleton: g.skeleton.clone(),
+            clip_fps: super::graph::parse_clip_fps(&g.clip_fps).map_err(|e| anyhow::anyhow!("[graph] clip_fps: {e}"))?,
             output: g.output.clone(),
             strict: p.strict,
             json: false,
@@ -437,8 +446,8 @@ fn run_stages(args: &RunArgs, p: &Pipeline, row: &mut RunRow, stages: &mut Stage
         if !s.package_problems.is_empty() {
             anyhow::bail!("the Morphable Graphs package breaks {} loader rule(s): {}", s.package_problems.len(), s.package_problems.join("; "));
         }
-        (row.graph_nodes, row.graph_clips, row.export_problems) = (Some(s.nodes as u64), Some(s.clips as u64), Some(s.problems.len() as u64));
-        bad_input |= !s.problems.is_empty();
+        (row.graph_nodes, row.graph_clips, row.export_problems) = (Some(s.nodes as u64), Some(s.clips as u64), Some(s.failures() as u64));
+        bad_input |= s.failures() > 0;
         stages.done(format!("{} nodes, {} clips, {} takes not exported", s.nodes, s.clips, s.problems.len()));
     }
     Ok(if p.strict && bad_input { ExitCode::from(super::EXIT_BAD_INPUT) } else { ExitCode::SUCCESS })

@@ -296,7 +296,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let Some(lake_dir) = args.lake.clone().or(config.lake.clone()) else {
         bail!("no lake: give --lake DIR (or `lake = \"...\"` in --config)");
     };
-    let lake = Lake::open(&lake_dir)?;
+    let lake = Lake::open(&lake_dir)?.pinned()?;
     let source_name = args.labels.clone().or(config.labels.clone()).unwrap_or_else(|| contact::SOURCE.to_string());
     let table = args.labels_table.clone().or(config.labels_table.clone()).unwrap_or_else(|| LABELS_TABLE.to_string());
     let map_name = args.label_map.clone().or(config.label_map.clone()).unwrap_or_else(|| DEFAULT_MAP.to_string());

@@ -161,13 +161,15 @@ pub fn clip_stem(source_path: &str, clip: &str) -> String {
 /// Builds the graph from one source's rows per take (sorted by start frame).
 ///
 /// `stems` gives each take's clip file stem ([`clip_stem`]); `sides` the swinging foot of turn
-/// segments, keyed by (take, start frame). A primitive the map does not know is an error.
+/// segments and `speeds` the pelvis speed of segments (leg lengths per second, for the map's
+/// speed split), both keyed by (take, start frame). A primitive the map does not know is an error.
 pub fn build(
     source: &str,
     takes: &BTreeMap<String, Vec<LabelRow>>,
     map: &NodeMap,
     stems: &HashMap<String, String>,
     sides: &HashMap<(String, usize), Side>,
+    speeds: &HashMap<(String, usize), f64>,
     options: &GraphOptions,
 ) -> Result<MotionGraph, ExportError> {
     let segments_read: usize = takes.values().map(Vec::len).sum();
@@ -187,6 +189,8 @@ pub fn build(
                 previous = None;
                 continue;
             };
+            let node = map.split_by_speed(node, speeds.get(&(sequence_id.clone(), row.start_frame)).copied());
+            let node = node.as_str();
             let too_short = row.end_frame - row.start_frame < options.min_frames.max(1);
             let unsure = matches!((options.min_confidence, row.confidence), (Some(min), Some(c)) if c < min);
             if too_short || unsure {

@@ -36,6 +36,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod builder;
 pub mod bvh_write;
 pub mod graph;
 pub mod morphable;
@@ -104,13 +105,44 @@ pub struct ExportOptions {
     /// The skeleton (a `skeleton_id` or a unique prefix of one) whose clips go into the
     /// Morphable Graphs output; `None`: the one with the most clips.
     pub skeleton: Option<String>,
+    /// The frame rate Stage-A clips are written at (so short steps have the frames DFKI's
+    /// builder needs); `None` keeps each take's own rate.
+    pub clip_fps: Option<f64>,
 }
 
 impl ExportOptions {
-    /// Defaults: the built-in node map, no filters, the Morphable Graphs output on.
+    /// Defaults: the built-in node map, no filters, the Morphable Graphs output on, Stage-A
+    /// clips at [`builder::DEFAULT_CLIP_FPS`].
     pub fn new(source: SourceRef) -> Result<ExportOptions, ExportError> {
-        Ok(ExportOptions { source, graph: GraphOptions::default(), node_map: NodeMap::builtin()?, morphable: true, skeleton: None })
+        Ok(ExportOptions {
+            source,
+            graph: GraphOptions::default(),
+            node_map: NodeMap::builtin()?,
+            morphable: true,
+            skeleton: None,
+            clip_fps: Some(builder::DEFAULT_CLIP_FPS),
+        })
     }
+}
+
+/// The `stage` of problem rows for clips kept out of `mg/` on purpose (set aside in
+/// `mg-unsectioned/`, or not written) so that DFKI's builder takes every folder: these are not
+/// takes that failed, and `--strict` does not count them.
+pub const STAGE_A: &str = "stage-a";
+
+/// One Stage-A primitive folder as written (`OUT/mg/<action>_<primitive>/`).
+#[derive(Debug, Clone, Serialize)]
+pub struct StageAFolder {
+    /// The folder name.
+    pub folder: String,
+    /// Clips in it.
+    pub clips: usize,
+    /// Fewest, median and most frames of its clips.
+    pub frames: [usize; 3],
+    /// Sections per clip (0: no sections files, the builder warps whole clips).
+    pub sections: usize,
+    /// Of the primitive's clips cut (`clips` and those set aside), how many have a lift-off inside.
+    pub lift_offs: [usize; 2],
 }
 
 /// What an export did.
@@ -137,20 +169,33 @@ pub struct ExportSummary {
     /// The other skeletons with clips: (skeleton_id, clips, an example source file), for
     /// `--skeleton` to export them.
     pub other_skeletons: Vec<(String, usize, String)>,
-    /// Nodes whose clips got no `_sections.json` (fewer than 3 in 4 of their clips share one
-    /// set of sections).
+    /// Nodes whose clips got no `_sections.json` (fewer than 3 in 4 of their clips have a
+    /// lift-off inside): the builder warps their clips whole.
     pub sections_omitted: Vec<String>,
     /// Clips moved to `mg-unsectioned/` because their sections differ from the rest of their
-    /// primitive's.
+    /// primitive's, or their primitive is too short for the builder.
     pub clips_unsectioned: usize,
+    /// Clips not written to Stage A at all: fewer than [`builder::MIN_CLIP_FRAMES`] frames, or
+    /// root motion below a static ROOT that cannot be folded (problem rows say which).
+    pub clips_not_written: usize,
+    /// The Stage-A folders left for DFKI's builder, each checked by [`builder::validate_folder`].
+    pub stage_a: Vec<StageAFolder>,
     /// The package, when written.
     pub package: Option<PackageSummary>,
     /// Rule breaches the validator found in the written package (empty when it is valid).
     pub package_problems: Vec<String>,
-    /// Takes that could not be exported.
+    /// Takes that could not be exported, and Stage-A clips kept out of `mg/` (stage
+    /// [`STAGE_A`]).
     pub problems: Vec<Problem>,
     /// Why the picture is missing, if it is.
     pub picture_error: Option<String>,
+}
+
+impl ExportSummary {
+    /// Problem rows of takes or clips that failed (not the Stage-A clips kept out on purpose).
+    pub fn failures(&self) -> usize {
+        self.problems.iter().filter(|p| p.stage != STAGE_A).count()
+    }
 }
 
 /// Groups takes by source file, so each file is decoded once.
@@ -170,7 +215,10 @@ fn node_name(node: &str) -> Result<NodeName, ExportError> {
 }
 
 /// Runs the export into `out` (created if missing). See the module doc for what is written.
-pub fn export(lake: &Lake, options: &ExportOptions, out: &Path, progress: &ProgressBar) -> Result<ExportSummary, ExportError> {
+pub fn export(live: &Lake, options: &ExportOptions, out: &Path, progress: &ProgressBar) -> Result<ExportSummary, ExportError> {
+    // Every table is read from one published version, whatever writers publish meanwhile.
+    let pinned = live.pinned()?;
+    let lake = &pinned;
     let (source, mut rows) = table::read_source_rows(lake, &options.source)?;
     let infos = read::sequences_by_id(lake)?;
     let mut problems = Vec::new();
@@ -208,16 +256,24 @@ pub fn export(lake: &Lake, options: &ExportOptions, out: &Path, progress: &Progr
         }
     });
     let sides = sides.into_inner().unwrap_or_default();
-    let graph = graph::build(&source.to_string(), &rows, &options.node_map, &stems, &sides, &options.graph)?;
+    let speeds = if options.node_map.speed_split.is_some() { segment_speeds(lake, &rows, &infos, &joint_maps)? } else { HashMap::new() };
+    let graph = graph::build(&source.to_string(), &rows, &options.node_map, &stems, &sides, &speeds, &options.graph)?;
 
     std::fs::create_dir_all(out).map_err(io_err("creating the output folder", out))?;
+    // Two exports into one folder take turns; the second replaces the first's files whole.
+    let lock_path = out.join(OUT_LOCK);
+    let out_lock = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&lock_path).map_err(io_err("opening", &lock_path))?;
+    if crate::lake::flock(&out_lock, libc::LOCK_EX | libc::LOCK_NB).is_err() {
+        eprintln!("motionlake: waiting for {}, written by another export", out.display());
+        crate::lake::flock(&out_lock, libc::LOCK_EX).map_err(io_err("locking", &lock_path))?;
+    }
     // A killed run leaves its staging folder behind; nothing in it was ever published.
     for entry in std::fs::read_dir(out).map_err(io_err("listing", out))?.flatten() {
         if entry.file_name().to_string_lossy().starts_with(STAGING_PREFIX) {
             std::fs::remove_dir_all(entry.path()).map_err(io_err("removing", &entry.path()))?;
         }
     }
-    let staging = out.join(format!("{STAGING_PREFIX}{}", crate::index::new_run_id()));
+    let staging = out.join(format!("{STAGING_PREFIX}{}", crate::lake::clock::new_run_id()));
     std::fs::create_dir_all(&staging).map_err(io_err("creating", &staging))?;
     let result = write_staged(options, &graph, &rows, &infos, &joint_maps, &staging, progress);
     let mut summary = match result {
@@ -241,16 +297,49 @@ pub fn export(lake: &Lake, options: &ExportOptions, out: &Path, progress: &Progr
     std::fs::write(staging.join("problems.csv"), csv).map_err(io_err("writing", &staging.join("problems.csv")))?;
     summary.problems = problems;
     swap_into_place(&staging, out)?;
-    publish_tables(lake, &graph)?;
+    // Let go of the pinned version first, so this publication may collect it.
+    drop(pinned);
+    publish_tables(live, &graph)?;
+    drop(out_lock);
     Ok(summary)
+}
+
+/// The pelvis speed of every segment, start to end, in leg lengths per second (the node map's
+/// speed split), from the lake's world positions. Takes without a joint map or leg length have none.
+fn segment_speeds(
+    lake: &Lake,
+    rows: &BTreeMap<String, Vec<LabelRow>>,
+    infos: &BTreeMap<String, SequenceInfo>,
+    joint_maps: &HashMap<String, [usize; crate::features::CANONICAL_COUNT]>,
+) -> Result<HashMap<(String, usize), f64>, ExportError> {
+    let wanted: HashSet<String> = rows.keys().filter(|id| joint_maps.contains_key(*id)).cloned().collect();
+    let positions = read::positions(lake, Some(&wanted))?;
+    let mut out = HashMap::new();
+    for (id, segments) in rows {
+        let (Some(p), Some(map), Some(info)) = (positions.get(id), joint_maps.get(id), infos.get(id)) else { continue };
+        let (Some(leg), true) = (info.leg_length, info.fps > 0.0) else { continue };
+        let hips = map[0] * 3;
+        for r in segments {
+            let last = r.end_frame.min(p.frame_count()).saturating_sub(1);
+            if last <= r.start_frame || hips + 3 > p.frame(last).len() {
+                continue;
+            }
+            let (a, b) = (&p.frame(r.start_frame)[hips..hips + 3], &p.frame(last)[hips..hips + 3]);
+            let distance = a.iter().zip(b).map(|(x, y)| f64::from(x - y).powi(2)).sum::<f64>().sqrt();
+            out.insert((id.clone(), r.start_frame), distance / ((last - r.start_frame) as f64 / info.fps) / leg);
+        }
+    }
+    Ok(out)
 }
 
 /// Name prefix of the folder an export writes into before it renames the results into place.
 const STAGING_PREFIX: &str = ".motionlake-staging-";
+/// The file an export holds an exclusive `flock` on while it writes its output folder.
+const OUT_LOCK: &str = ".motionlake-lock";
 
 /// Publishes the three graph tables as one snapshot.
 fn publish_tables(lake: &Lake, graph: &MotionGraph) -> Result<(), ExportError> {
-    let run_id = table::new_run_id(lake);
+    let run_id = lake.fresh_run_id();
     let snapshot = lake.begin_snapshot(&run_id, &["graph_nodes", "graph_edges", "graph_clips"])?;
     for (schema, batch) in graph::batches(graph)? {
         let mut w = snapshot.writer(&schema, "0");
@@ -297,9 +386,6 @@ fn representative_order<'a>(clips: &[&'a graph::Clip]) -> Vec<&'a graph::Clip> {
     order
 }
 
-/// One section of a clip: its label and `[first, last]` frame.
-type Section = (String, [usize; 2]);
-
 /// How many representative candidates per node are fitted while streaming (so a take that
 /// fails to load still leaves the node a model).
 const CANDIDATES: usize = 3;
@@ -343,6 +429,8 @@ fn write_staged(
         other_skeletons: Vec::new(),
         sections_omitted: Vec::new(),
         clips_unsectioned: 0,
+        clips_not_written: 0,
+        stage_a: Vec::new(),
         package: None,
         package_problems: Vec::new(),
         problems: Vec::new(),
@@ -398,7 +486,9 @@ fn write_staged(
     }
 
     struct Streamed {
-        sections: Vec<(String, String, Vec<Section>)>,
+        /// Node, clip, the swing foot's lift-off (in clip frames), clip frames.
+        sections: Vec<(String, String, Option<usize>, usize)>,
+        not_written: usize,
         models: Vec<(usize, NodeModel)>,
         skeleton: Option<serde_json::Value>,
         written: usize,
@@ -413,7 +503,7 @@ fn write_staged(
             let loaded = takes::load_file(file, joint_maps);
             progress.inc(1);
             let loaded = loaded?;
-            let mut s = Streamed { sections: Vec::new(), models: Vec::new(), skeleton: None, written: 0, problems: Vec::new() };
+            let mut s = Streamed { sections: Vec::new(), not_written: 0, models: Vec::new(), skeleton: None, written: 0, problems: Vec::new() };
             for (id, t) in &loaded {
                 let problem = |stage: &str, message: String| Problem { path: infos[id].source_path.clone(), stage: stage.into(), message };
                 if s.skeleton.is_none() {
@@ -423,9 +513,37 @@ fn write_staged(
                     let frame_time = if motion.fps > 0.0 { 1.0 / motion.fps } else { 0.0 };
                     s.skeleton = Some(morphable::skeleton_json(skeleton, &channels, &offsets, frame_time));
                 }
+                // Stage A roots each clip where the root motion is and writes it at the clip rate.
+                let rooted = builder::root_at_moving_joint(&t.take.skeleton, &t.take.motion);
+                let (skeleton, motion) = rooted.as_ref().map_or((&t.take.skeleton, &t.take.motion), |(s, m)| (s, m));
+                let fps = options.clip_fps.unwrap_or(motion.fps);
+                let static_root = builder::motion_below_static_root(skeleton, motion);
                 for c in clips_by_take.get(id.as_str()).into_iter().flatten() {
                     let Ok(n) = node_name(&c.node) else { continue };
-                    let text = match bvh_write::write_bvh(&t.take.skeleton, &t.take.motion, c.start_frame..c.end_frame) {
+                    if let Some((rank, name)) = candidates.get(&(id.as_str(), c.start_frame)) {
+                        let sections = takes::contact_sections(t.contact.as_ref(), c.start_frame, c.end_frame);
+                        let annotations = sections.iter().map(|(k, r)| (k.clone(), (r[0] + r[1]) / 2)).collect();
+                        match morphable::node_model(name, &c.clip_name, &t.take, c.start_frame..c.end_frame, annotations) {
+                            Ok(m) => s.models.push((*rank, m)),
+                            Err(e) => s.problems.push(problem("model", e.to_string())),
+                        }
+                    }
+                    if let Some(child) = &static_root {
+                        s.not_written += 1;
+                        s.problems.push(problem(STAGE_A, format!("{}: the ROOT never moves while {child} does, and cannot be folded into it (several children or a non-uniform scale): not written to mg/", c.clip_name)));
+                        continue;
+                    }
+                    if c.frames() < builder::MIN_CLIP_FRAMES {
+                        s.not_written += 1;
+                        s.problems.push(problem(STAGE_A, format!("{}: {} frames, fewer than the {} a clip needs; not written to mg/", c.clip_name, c.frames(), builder::MIN_CLIP_FRAMES)));
+                        continue;
+                    }
+                    let Some(clip) = builder::resample(motion, c.start_frame..c.end_frame, fps) else {
+                        s.problems.push(problem("clip", format!("{}: cannot resample {} frames at {} fps to {fps} fps", c.clip_name, c.frames(), motion.fps)));
+                        continue;
+                    };
+                    let frames = clip.frame_count();
+                    let text = match bvh_write::write_bvh(skeleton, &clip, 0..frames) {
                         Ok(text) => text,
                         Err(e) => {
                             s.problems.push(problem("clip", format!("{}: {e}", c.clip_name)));
@@ -438,15 +556,11 @@ fn write_staged(
                         continue;
                     }
                     s.written += 1;
-                    let sections = takes::contact_sections(t.contact.as_ref(), c.start_frame, c.end_frame);
-                    if let Some((rank, name)) = candidates.get(&(id.as_str(), c.start_frame)) {
-                        let annotations = sections.iter().map(|(k, r)| (k.clone(), (r[0] + r[1]) / 2)).collect();
-                        match morphable::node_model(name, &c.clip_name, &t.take, c.start_frame..c.end_frame, annotations) {
-                            Ok(m) => s.models.push((*rank, m)),
-                            Err(e) => s.problems.push(problem("model", e.to_string())),
-                        }
-                    }
-                    s.sections.push((c.node.clone(), c.clip_name.clone(), sections));
+                    let ratio = fps / motion.fps;
+                    let lift = builder::lift_off(t.contact.as_ref(), c.start_frame, c.end_frame)
+                        .map(|f| builder::resampled_frame(f, ratio))
+                        .filter(|&f| f >= builder::MIN_SECTION_FRAMES && frames >= f + builder::MIN_SECTION_FRAMES);
+                    s.sections.push((c.node.clone(), c.clip_name.clone(), lift, frames));
                 }
             }
             Ok(s)
@@ -456,7 +570,7 @@ fn write_staged(
 
     let mut skeleton = None;
     let mut best: BTreeMap<String, (usize, NodeModel)> = BTreeMap::new();
-    let mut sections: BTreeMap<String, Vec<(String, Vec<Section>)>> = BTreeMap::new();
+    let mut sections: BTreeMap<String, Vec<(String, Option<usize>, usize)>> = BTreeMap::new();
     for r in results {
         match r {
             Ok(s) => {
@@ -468,42 +582,100 @@ fn write_staged(
                         best.insert(key, (rank, m));
                     }
                 }
-                for (node, clip, secs) in s.sections {
-                    sections.entry(node).or_default().push((clip, secs));
+                for (node, clip, lift, frames) in s.sections {
+                    sections.entry(node).or_default().push((clip, lift, frames));
                 }
+                summary.clips_not_written += s.not_written;
                 summary.problems.extend(s.problems);
             }
             Err(p) => summary.problems.push(p),
         }
     }
-    // Morphable Graphs' builder needs the same sections on every clip of a primitive. Where most
-    // clips (SECTION_QUORUM) agree, the others move to mg-unsectioned/ rather than spoil the folder.
+    // DFKI's builder needs the same sections on every clip of a primitive: where most clips
+    // (SECTION_QUORUM) have a lift-off inside, they are cut there and the others
+    // move to mg-unsectioned/; otherwise the folder has no sections (whole clips are warped).
+    let mut stage_a = Vec::new();
     for (node, clips) in &sections {
-        let labels = |s: &Vec<Section>| s.iter().map(|(k, _)| k.clone()).collect::<Vec<_>>();
-        let mut votes: BTreeMap<Vec<String>, usize> = BTreeMap::new();
-        for (_, s) in clips {
-            *votes.entry(labels(s)).or_default() += 1;
-        }
-        let (common, count) = votes.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).unwrap_or_default();
-        if common.is_empty() || (count as f64) < SECTION_QUORUM * clips.len() as f64 {
-            summary.sections_omitted.push(node.clone());
-            continue;
-        }
         let n = node_name(node)?;
         let folder = format!("{}_{}", n.action, n.primitive);
-        for (clip, secs) in clips {
-            if labels(secs) != common {
-                let aside = staging.join("mg-unsectioned").join(&folder);
-                std::fs::create_dir_all(&aside).map_err(io_err("creating", &aside))?;
-                let from = mg.join(&folder).join(format!("{clip}.bvh"));
-                std::fs::rename(&from, aside.join(format!("{clip}.bvh"))).map_err(io_err("moving", &from))?;
-                summary.clips_unsectioned += 1;
+        let aside = staging.join("mg-unsectioned").join(&folder);
+        let move_aside = |clip: &str, why: String, summary: &mut ExportSummary| -> Result<(), ExportError> {
+            std::fs::create_dir_all(&aside).map_err(io_err("creating", &aside))?;
+            let from = mg.join(&folder).join(format!("{clip}.bvh"));
+            std::fs::rename(&from, aside.join(format!("{clip}.bvh"))).map_err(io_err("moving", &from))?;
+            summary.clips_unsectioned += 1;
+            summary.problems.push(Problem { path: format!("mg/{folder}/{clip}.bvh"), stage: STAGE_A.into(), message: why });
+            Ok(())
+        };
+        let with_lift = clips.iter().filter(|c| c.1.is_some()).count();
+        let sectioned = with_lift > 0 && with_lift as f64 >= SECTION_QUORUM * clips.len() as f64;
+        let mut kept: Vec<(&str, usize)> = Vec::new();
+        for (clip, lift, frames) in clips {
+            match (sectioned, lift) {
+                (true, Some(at)) => {
+                    let path = mg.join(&folder).join(format!("{clip}_sections.json"));
+                    std::fs::write(&path, builder::lift_off_sections(*at, *frames).to_string()).map_err(io_err("writing", &path))?;
+                    kept.push((clip.as_str(), *frames));
+                }
+                (true, None) => move_aside(clip, format!("the swing foot does not lift off inside the clip, where {with_lift} of {} clips of {node} are cut", clips.len()), &mut summary)?,
+                (false, _) => kept.push((clip.as_str(), *frames)),
+            }
+        }
+        if !sectioned {
+            summary.sections_omitted.push(node.clone());
+        }
+        // The builder's reference clip (the one nearest the mean length, whichever it turns
+        // out to be) needs MIN_REFERENCE_FRAMES: shorter clips go aside.
+        let mut long = Vec::with_capacity(kept.len());
+        for (clip, frames) in kept {
+            if frames >= builder::MIN_REFERENCE_FRAMES {
+                long.push((clip, frames));
                 continue;
             }
-            let body = serde_json::json!({ "semantic_annotation": secs.iter().map(|(k, r)| (k.clone(), serde_json::json!(r))).collect::<serde_json::Map<_, _>>() });
-            let path = mg.join(&folder).join(format!("{clip}_sections.json"));
-            std::fs::write(&path, body.to_string()).map_err(io_err("writing", &path))?;
+            let why = format!(
+                "{frames} frames at {}: DFKI's builder needs {} in whichever clip of {node} it takes as reference (raise --clip-fps)",
+                options.clip_fps.map_or("the take's own rate".to_string(), |f| format!("{f} fps")),
+                builder::MIN_REFERENCE_FRAMES
+            );
+            move_aside(clip, why, &mut summary)?;
+            let sections_file = mg.join(&folder).join(format!("{clip}_sections.json"));
+            if sections_file.exists() {
+                std::fs::rename(&sections_file, aside.join(format!("{clip}_sections.json"))).map_err(io_err("moving", &sections_file))?;
+            }
         }
+        let kept = long;
+        if kept.is_empty() {
+            let dir = mg.join(&folder);
+            std::fs::remove_dir_all(&dir).map_err(io_err("removing", &dir))?;
+            continue;
+        }
+        let mut lengths: Vec<usize> = kept.iter().map(|k| k.1).collect();
+        lengths.sort_unstable();
+        stage_a.push(StageAFolder {
+            folder: folder.clone(),
+            clips: kept.len(),
+            frames: [lengths[0], lengths[lengths.len() / 2], lengths[lengths.len() - 1]],
+            sections: if sectioned { 2 } else { 0 },
+            lift_offs: [with_lift, clips.len()],
+        });
+    }
+    // Folders whose every clip failed to load or write hold nothing for the builder.
+    for node in by_node.keys() {
+        let n = node_name(node)?;
+        let dir = mg.join(format!("{}_{}", n.action, n.primitive));
+        if std::fs::read_dir(&dir).map(|mut d| d.next().is_none()).unwrap_or(false) {
+            std::fs::remove_dir_all(&dir).map_err(io_err("removing", &dir))?;
+        }
+    }
+    summary.stage_a = stage_a;
+    // Nothing is published that DFKI's builder would refuse or misread.
+    let breaches: Vec<String> = builder::validate_stage_a(&mg).map_err(io_err("checking", &mg))?.into_iter().flat_map(|(_, b)| b).collect();
+    if !breaches.is_empty() {
+        return Err(ExportError::Invalid(format!(
+            "the Stage-A clips break DFKI's model builder's rules, so nothing was published ({} breaches):\n  {}",
+            breaches.len(),
+            breaches.join("\n  ")
+        )));
     }
     let models: BTreeMap<String, NodeModel> = best.into_iter().map(|(k, (_, m))| (k, m)).collect();
     let Some(skeleton) = skeleton else {

@@ -124,6 +124,22 @@ pub struct NodeMap {
     /// Node → type; unlisted nodes are standard.
     #[serde(default)]
     pub node_types: BTreeMap<String, NodeType>,
+    /// Fast clips of one action go to another (running steps apart from walking ones).
+    #[serde(default)]
+    pub speed_split: Option<SpeedSplit>,
+}
+
+/// Clips of `action`'s nodes whose pelvis moves at least `min_speed` leg lengths per second go to
+/// the same primitive under `fast_action`, so that one node holds one kind of motion.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SpeedSplit {
+    /// The action whose clips are split (`walk`).
+    pub action: String,
+    /// The action fast clips go to (`run`).
+    pub fast_action: String,
+    /// Pelvis speed, start to end of the clip, in leg lengths per second.
+    pub min_speed: f64,
 }
 
 impl NodeMap {
@@ -151,6 +167,14 @@ impl NodeMap {
         }
         for node in targets.iter().copied().chain(map.node_types.keys()).chain(map.start_node.iter()) {
             NodeName::parse(node).map_err(bad)?;
+        }
+        if let Some(split) = &map.speed_split {
+            for action in [&split.action, &split.fast_action] {
+                NodeName::parse(&format!("{action}:x")).map_err(|e| bad(format!("[speed_split]: {e}")))?;
+            }
+            if !(split.min_speed > 0.0 && split.min_speed.is_finite()) {
+                return Err(bad(format!("[speed_split] min_speed must be a positive number of leg lengths per second, not {}", split.min_speed)));
+            }
         }
         if let Some(start) = &map.start_node {
             if !targets.contains(&start) {
@@ -191,9 +215,27 @@ impl NodeMap {
         self.turn.as_ref().is_some_and(|t| t.primitive == primitive)
     }
 
-    /// The type of a node.
+    /// The type of a node. A node of the speed split's fast action that is not listed has the
+    /// type of its slow twin (`run:beginLeftStance` that of `walk:beginLeftStance`).
     pub fn node_type(&self, node: &str) -> NodeType {
-        self.node_types.get(node).copied().unwrap_or(NodeType::Standard)
+        if let Some(t) = self.node_types.get(node) {
+            return *t;
+        }
+        match (&self.speed_split, node.split_once(':')) {
+            (Some(split), Some((action, primitive))) if action == split.fast_action => {
+                self.node_types.get(&format!("{}:{primitive}", split.action)).copied().unwrap_or(NodeType::Standard)
+            }
+            _ => NodeType::Standard,
+        }
+    }
+
+    /// The node a clip of `node` goes to at pelvis `speed` (leg lengths per second; `None` when
+    /// unknown): its fast twin when the speed split says so, else `node` itself.
+    pub fn split_by_speed(&self, node: &str, speed: Option<f64>) -> String {
+        match (&self.speed_split, node.split_once(':'), speed) {
+            (Some(split), Some((action, primitive)), Some(v)) if action == split.action && v >= split.min_speed => format!("{}:{primitive}", split.fast_action),
+            _ => node.to_string(),
+        }
     }
 }
 
@@ -212,6 +254,17 @@ mod tests {
         assert_eq!(map.node_for("ignore", None).unwrap(), None);
         assert_eq!(map.node_type("walk:idle"), NodeType::Idle);
         assert_eq!(map.node_type("walk:leftStance"), NodeType::Standard);
+        // Running steps have nodes of their own, typed as their walking twins.
+        let min = map.speed_split.as_ref().unwrap().min_speed;
+        assert_eq!(map.split_by_speed("walk:leftStance", Some(min)), "run:leftStance");
+        assert_eq!(map.split_by_speed("walk:leftStance", Some(min * 0.99)), "walk:leftStance");
+        assert_eq!(map.split_by_speed("walk:leftStance", None), "walk:leftStance");
+        assert_eq!(map.split_by_speed("pick:reach", Some(100.0)), "pick:reach");
+        assert_eq!(map.node_type("run:endLeftStance"), NodeType::End);
+        let e = NodeMap::parse("[nodes]\nnone = \"walk:idle\"\n[speed_split]\naction = \"walk\"\nfast_action = \"fast_run\"\nmin_speed = 2\n", "t").unwrap_err().to_string();
+        assert!(e.contains("contains '_'"), "{e}");
+        let e = NodeMap::parse("[nodes]\nnone = \"walk:idle\"\n[speed_split]\naction = \"walk\"\nfast_action = \"run\"\nmin_speed = -1\n", "t").unwrap_err().to_string();
+        assert!(e.contains("min_speed"), "{e}");
     }
 
     #[test]

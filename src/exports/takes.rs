@@ -33,7 +33,8 @@ pub struct SourceTake {
 pub struct Problem {
     /// `sequences.source_path`.
     pub path: String,
-    /// The stage that failed: read, decode, clip, model.
+    /// The stage that failed: read, decode, clip, model; or `stage-a` for a clip kept out of
+    /// `mg/` on purpose ([`super::STAGE_A`]).
     pub stage: String,
     /// What went wrong.
     pub message: String,

@@ -5,16 +5,21 @@
 //! skeletons are deduplicated and pruned to those still used, and the manifest is rewritten.
 //! One rename publishes it all; the shard directories are removed only after that, so a commit
 //! killed half way can simply be run again.
+//!
+//! Commits of runs that staged at the same time do not need each other's plans: everything is
+//! keyed by source path. A commit retracts the rows of every file it read or found deleted,
+//! whoever wrote them, so the last commit of a file wins and no file's rows are ever doubled;
+//! files it did not read keep whatever the lake has when it commits.
 
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, BooleanArray, StringArray};
 
-use super::{new_run_id, sequence_id, IndexError, IndexSummary, ShardPlan, TABLES};
+use super::{new_run_id, sequence_id, staging, IndexError, IndexSummary, ShardPlan, TABLES};
 use crate::lake::manifest::{self, ManifestRow, MANIFEST};
 use crate::lake::retract::carry_without;
-use crate::lake::{file_batches, read, Lake, LakeError, TableSchema, META_DIR};
+use crate::lake::{file_batches, read, Lake, LakeError, TableSchema, WriteLock, META_DIR};
 
 /// The plan file a stage writes last; a shard directory without it is incomplete.
 pub(crate) const PLAN_FILE: &str = "shard.json";
@@ -75,9 +80,24 @@ fn staged_shards(lake: &Lake) -> Result<Vec<Staged>, IndexError> {
 
 /// Commits every staged shard into one published snapshot and returns the combined summary.
 pub fn commit(lake_dir: &Path) -> Result<IndexSummary, IndexError> {
-    let started = std::time::Instant::now();
     let lake = Lake::open(lake_dir)?;
+    let lock = lake.lock()?;
     let shards = staged_shards(&lake)?;
+    commit_staged(&lake, lock, shards)
+}
+
+/// Commits the one run staged in `dir` (a whole run's private staging).
+pub(crate) fn commit_dir(lake: &Lake, dir: &Path) -> Result<IndexSummary, IndexError> {
+    let plan_path = dir.join(PLAN_FILE);
+    let bytes = std::fs::read(&plan_path).map_err(io("reading", &plan_path))?;
+    let plan: ShardPlan = serde_json::from_slice(&bytes).map_err(|e| IndexError::Shards(format!("{}: not a shard plan ({e})", plan_path.display())))?;
+    let lock = lake.lock()?;
+    commit_staged(lake, lock, vec![Staged { dir: dir.to_path_buf(), plan }])
+}
+
+fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<IndexSummary, IndexError> {
+    let started = std::time::Instant::now();
+    let lake = lake.live();
     let run_id = if shards.len() == 1 { shards[0].plan.summary.run_id.clone() } else { new_run_id() };
     // Every published table keyed by take loses the retracted takes' rows.
     let mut tables: Vec<String> = TABLES.iter().map(|t| t.to_string()).collect();
@@ -91,15 +111,11 @@ pub fn commit(lake_dir: &Path) -> Result<IndexSummary, IndexError> {
         }
     }
     let names: Vec<&str> = tables.iter().map(String::as_str).collect();
-    let snapshot = lake.begin_snapshot(&run_id, &names)?;
-    let fingerprint = manifest::fingerprint(&lake)?;
-    if let Some(stale) = shards.iter().find(|s| s.plan.fingerprint != fingerprint) {
-        return Err(IndexError::Shards(format!(
-            "the lake's manifest changed since shard {} was staged (another index run committed); stage the shards again",
-            stale.plan.shard
-        )));
-    }
-
+    let snapshot = lake.begin_snapshot_locked(lock, &run_id, &names)?;
+    // `retract` names every file read here, new ones included, not only those the plan knew:
+    // another run that committed the same file since these shards were planned loses its copy
+    // of the file's rows to this one, so each file's rows are there once. (Touched files, whose
+    // rows stay, are not in it.)
     let retract_paths: HashSet<&str> = shards.iter().flat_map(|s| s.plan.retract.iter().map(String::as_str)).collect();
     let old_sequences = read::sequences(&lake)?;
     let mut retract_ids: HashSet<String> =
@@ -180,6 +196,7 @@ pub fn commit(lake_dir: &Path) -> Result<IndexSummary, IndexError> {
     snapshot.publish()?;
     for shard in &shards {
         std::fs::remove_dir_all(&shard.dir).map_err(io("removing", &shard.dir))?;
+        staging::remove_owner(&shard.dir)?;
     }
 
     let mut summary = shards[0].plan.summary.clone();

@@ -758,6 +758,9 @@ pub fn label_lake(lake: &Lake, params: &ContactParams, only: Option<&HashSet<Str
 
 /// [`label_lake`], or with `dry_run` only the reports.
 pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>, dry_run: bool) -> Result<AutoSummary, LabelError> {
+    // Held from the first read of a take to the publication (see `table::replace_source_locked`).
+    let lock = if dry_run { None } else { Some(lake.lock()?) };
+    let lake = &lake.live();
     let (labelled, skipped) = label_takes(lake, params, only)?;
     let run_id = table::new_run_id(lake);
     let mut rows = Vec::new();
@@ -783,9 +786,9 @@ pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSe
             rows.push(row);
         }
     }
-    let written = if dry_run {
-        None
-    } else {
+    let written = match lock {
+        None => None,
+        Some(lock) => {
         if let Some(o) = only {
             // Keep this source's rows for the takes not relabelled now.
             let keep = table::read_rows(lake, table::LABELS_TABLE)?
@@ -793,7 +796,8 @@ pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSe
                 .filter(|r| r.source == SOURCE && !o.contains(&r.sequence_id));
             rows.extend(keep);
         }
-        Some(table::replace_source(lake, SOURCE, rows, &run_id)?)
+        Some(table::replace_source_locked(lake, lock, SOURCE, rows, &run_id)?)
+        }
     };
     Ok(AutoSummary { source: SOURCE.to_string(), takes, skipped, written })
 }

@@ -466,6 +466,9 @@ pub struct ImportSummary {
 /// every bad file. A file that cannot be read or parsed at all is an [`LabelError::Import`] or
 /// [`LabelError::Io`] error.
 pub fn import_files(lake: &Lake, files: &[PathBuf], map: &LabelMap, dry_run: bool) -> Result<ImportSummary, LabelError> {
+    // Held from reading the takes the rows are checked against to the publication.
+    let lock = if dry_run { None } else { Some(lake.lock()?) };
+    let lake = &lake.live();
     let sequences = read::sequences(lake)?;
     if sequences.is_empty() {
         return Err(LabelError::Invalid(format!("the lake at {} has no takes; run motionlake index first", lake.root().display())));
@@ -500,7 +503,10 @@ pub fn import_files(lake: &Lake, files: &[PathBuf], map: &LabelMap, dry_run: boo
         let files: Vec<String> = failures.iter().map(|(p, problems)| rejected_message(p, problems)).collect();
         return Err(LabelError::Rejected(files.join("\n")));
     }
-    let written = if dry_run { Vec::new() } else { table::replace_sources(lake, sources, &run_id)? };
+    let written = match lock {
+        None => Vec::new(),
+        Some(lock) => table::replace_sources_locked(lake, lock, sources, &run_id)?,
+    };
     Ok(ImportSummary { files: summaries, written })
 }
 

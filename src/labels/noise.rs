@@ -215,6 +215,8 @@ pub fn corrupt_source(
     if palette.is_empty() {
         return Err(LabelError::Invalid(format!("label map '{}' sends no primitive to any class", map.name)));
     }
+    let lock = if dry_run { None } else { Some(lake.lock()?) };
+    let lake = &lake.live();
     let segments = table::read_source(lake, from)?;
     let sequences = read::sequences_by_id(lake)?;
     let run_id = table::new_run_id(lake);
@@ -237,7 +239,10 @@ pub fn corrupt_source(
             rows.push(row);
         }
     }
-    let written = if dry_run { None } else { Some(table::replace_source(lake, to, rows, &run_id)?) };
+    let written = match lock {
+        None => None,
+        Some(lock) => Some(table::replace_source_locked(lake, lock, to, rows, &run_id)?),
+    };
     Ok(CorruptSummary {
         from: from.to_string(),
         to: to.to_string(),

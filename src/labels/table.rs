@@ -1,8 +1,8 @@
 //! The `labels` table: rows, batches, label sources, and replacing one source atomically.
 //!
 //! Publishing a lake table replaces it whole, so adding a source means: read every row, drop the
-//! rows of that source, add the new ones, publish ([`replace_source`]). Two label writers running
-//! at the same time on one lake would lose one of the updates; run them one after the other.
+//! rows of that source, add the new ones, publish ([`replace_source`]). The read happens under
+//! the lake's write lock, so two label writers running at once both land, one after the other.
 //!
 //! A [`SourceRef`] names a source in *any* table with the label columns (`sequence_id`, `source`,
 //! `primitive`, `start_frame`, `end_frame`; int32 or int64 frames): `labels` today, a model's
@@ -16,7 +16,7 @@ use arrow_array::{Array, ArrayRef, Float32Array, Float64Array, Int32Array, Int64
 use super::{LabelError, Segment};
 use crate::lake::read::SequenceInfo;
 use crate::lake::tables::named_batch;
-use crate::lake::{Lake, LakeError, TableSchema};
+use crate::lake::{Lake, LakeError, TableSchema, WriteLock};
 
 /// The table a model's predicted segments go to (`crate::segments` writes it); it has the label
 /// columns, so any reader here takes its sources.
@@ -282,27 +282,35 @@ pub struct ReplaceSummary {
     pub run_id: String,
 }
 
-/// A run id ([`crate::index::new_run_id`]) whose snapshot directory does not exist yet: two
-/// label commands in one millisecond of one process would otherwise share a snapshot.
+/// A run id no snapshot of `lake` has used yet ([`Lake::fresh_run_id`]).
 pub fn new_run_id(lake: &Lake) -> String {
-    let base = crate::index::new_run_id();
-    let snapshots = lake.root().join(crate::lake::META_DIR).join("snapshots");
-    (0..)
-        .map(|k| if k == 0 { base.clone() } else { format!("{base}.{k}") })
-        .find(|id| !snapshots.join(id).exists())
-        .unwrap_or(base)
+    lake.fresh_run_id()
 }
 
 /// Replaces every row of `source` in `labels` by `rows` (all of which must carry that source),
 /// keeping the other sources, and publishes the table atomically.
 pub fn replace_source(lake: &Lake, source: &str, rows: Vec<LabelRow>, run_id: &str) -> Result<ReplaceSummary, LabelError> {
-    let mut out = replace_sources(lake, vec![(source.to_string(), rows)], run_id)?;
+    let lock = lake.lock()?;
+    replace_source_locked(lake, lock, source, rows, run_id)
+}
+
+/// [`replace_source`] under a lock held since the rows were computed.
+pub fn replace_source_locked(lake: &Lake, lock: WriteLock, source: &str, rows: Vec<LabelRow>, run_id: &str) -> Result<ReplaceSummary, LabelError> {
+    let mut out = replace_sources_locked(lake, lock, vec![(source.to_string(), rows)], run_id)?;
     out.pop().ok_or_else(|| LabelError::Invalid("nothing was replaced".into()))
 }
 
 /// [`replace_source`] for several sources in one publication (one snapshot per run id: a run
 /// must never write into a snapshot it already published).
 pub fn replace_sources(lake: &Lake, sources: Vec<(String, Vec<LabelRow>)>, run_id: &str) -> Result<Vec<ReplaceSummary>, LabelError> {
+    let lock = lake.lock()?;
+    replace_sources_locked(lake, lock, sources, run_id)
+}
+
+/// [`replace_sources`] under the lake's write lock, held since the rows were computed from the
+/// lake (so no take changed under them).
+pub fn replace_sources_locked(lake: &Lake, lock: WriteLock, sources: Vec<(String, Vec<LabelRow>)>, run_id: &str) -> Result<Vec<ReplaceSummary>, LabelError> {
+    let lake = &lake.live();
     for (source, rows) in &sources {
         if source.is_empty() {
             return Err(LabelError::Invalid("a label source name must not be empty".into()));
@@ -339,7 +347,7 @@ pub fn replace_sources(lake: &Lake, sources: Vec<(String, Vec<LabelRow>)>, run_i
     if lake.root().join(crate::lake::META_DIR).join("snapshots").join(run_id).exists() {
         return Err(LabelError::Invalid(format!("run id '{run_id}' was already used in this lake; take one from table::new_run_id")));
     }
-    let snapshot = lake.begin_snapshot(run_id, &[LABELS_TABLE])?;
+    let snapshot = lake.begin_snapshot_locked(lock, run_id, &[LABELS_TABLE])?;
     let mut writer = snapshot.writer(&schema, "labels");
     for chunk in all.chunks(64 << 10) {
         writer.write(&labels_batch(writer.schema(), chunk)?)?;

@@ -24,6 +24,9 @@ pub struct CompactedTable {
 /// Compacts every published table with more than one part file, in one snapshot for `run_id`.
 /// Tables with one file or none are left alone and not listed.
 pub fn compact(lake: &Lake, run_id: &str) -> Result<Vec<CompactedTable>, LakeError> {
+    // Listed under the lock: a table published after the listing would otherwise lose its rows.
+    let lock = lake.lock()?;
+    let lake = &lake.live();
     let mut todo = Vec::new();
     for (table, _) in SCHEMA_FILES {
         let files = lake.table_files(table)?;
@@ -35,7 +38,7 @@ pub fn compact(lake: &Lake, run_id: &str) -> Result<Vec<CompactedTable>, LakeErr
         return Ok(Vec::new());
     }
     let names: Vec<&str> = todo.iter().map(|(t, _)| *t).collect();
-    let snapshot = lake.begin_snapshot(run_id, &names)?;
+    let snapshot = lake.begin_snapshot_locked(lock, run_id, &names)?;
     let mut out = Vec::new();
     for (table, files) in &todo {
         let schema = TableSchema::load(table).map_err(|e| LakeError::Corrupt { table: table.to_string(), message: e.to_string() })?;

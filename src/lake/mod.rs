@@ -7,19 +7,31 @@
 //! DIR/.lake/current  ->  snapshots/<run>     the one pointer a publication swaps
 //! DIR/.lake/CURRENT                          the run id of the last published snapshot (for people)
 //! DIR/.lake/lock                             held (flock) by the one process writing a snapshot
+//! DIR/.lake/readers                          shared flock of pinned readers (old snapshots stay)
+//! DIR/.lake/staging/<run>/                   an index run's private staging (owner: <run>.owner)
 //! ```
 //! A snapshot is a complete version of the lake: every table, new part files written by its run
 //! and the untouched ones hard-linked from the previous snapshot. A run writes into a fresh
 //! snapshot directory nobody reads yet, each file under a temporary name renamed when complete.
 //! Publishing swaps `.lake/current` with one `rename`, which is atomic: a reader sees the whole old
 //! lake or the whole new one, never half a run. A crash before the swap leaves the previous lake
-//! untouched; the orphaned snapshot is removed by the next run. Writers take `.lake/lock` from the
-//! start of a snapshot to its publication, so two writers cannot lose each other's tables; the
-//! kernel drops the lock of a killed process.
+//! untouched; the orphaned snapshot is removed by the next run.
+//!
+//! Concurrency (see ARCHITECTURE.md, "Two writers, one lake"):
+//! - Writers take `.lake/lock` ([`Lake::lock`]) *before they read* what they will replace, and
+//!   hold it to the publication, so no writer publishes over rows it never saw. The kernel drops
+//!   the lock of a killed process. A writer that must wait says so once, naming the holder (the
+//!   lock file records its pid, command and start), and gives up after [`set_lock_timeout`].
+//! - `index` stages outside the lock, in a directory private to its run, and takes the lock only
+//!   to commit.
+//! - Readers that want one consistent version of several tables pin the published snapshot
+//!   ([`Lake::pinned`]): they hold a shared lock on `.lake/readers`, and old snapshots are only
+//!   removed while no pinned reader exists.
 //!
 //! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
 //! (zstd) plus the published symlinks.
 
+pub mod clock;
 pub mod compact;
 pub mod manifest;
 pub mod read;
@@ -81,6 +93,24 @@ pub enum LakeError {
     /// This process already writes a snapshot of this lake (a bug: it would wait for itself).
     #[error("{0} is already being written by this process")]
     Nested(PathBuf),
+    /// The write lock was not free within the lock timeout ([`set_lock_timeout`]).
+    #[error("gave up waiting for the lake's lock after {waited_s:.1} s: {path} is held by {holder}; raise --lock-timeout or wait for that run")]
+    LockTimeout {
+        /// The lock file.
+        path: PathBuf,
+        /// Who holds it, as its lock file says.
+        holder: String,
+        /// Seconds waited.
+        waited_s: f64,
+    },
+    /// A lock of one lake was offered to a snapshot of another (a bug in the caller).
+    #[error("the write lock given for {given} does not belong to the lake at {lake}")]
+    ForeignLock {
+        /// The lake the lock was taken on.
+        given: PathBuf,
+        /// The lake the snapshot was for.
+        lake: PathBuf,
+    },
     /// A batch does not match the table's schema (a bug, reported instead of writing bad files).
     #[error("batch for table '{table}' does not match schemas/{table}.toml")]
     SchemaMismatch {
@@ -97,6 +127,11 @@ fn io_err<'a>(op: &'static str, path: &'a Path) -> impl FnOnce(io::Error) -> Lak
 #[derive(Debug, Clone)]
 pub struct Lake {
     root: PathBuf,
+    /// Where table directories are read from: `root` (through the table links), or one
+    /// snapshot's directory for a pinned reader.
+    tables: PathBuf,
+    /// A pinned reader's shared lock on `.lake/readers`, released when the last clone drops.
+    _reader: Option<std::sync::Arc<File>>,
 }
 
 impl Lake {
@@ -104,7 +139,7 @@ impl Lake {
     pub fn open(root: &Path) -> Result<Lake, LakeError> {
         let meta = root.join(META_DIR).join("snapshots");
         fs::create_dir_all(&meta).map_err(io_err("creating", &meta))?;
-        Ok(Lake { root: root.to_path_buf() })
+        Ok(Lake { root: root.to_path_buf(), tables: root.to_path_buf(), _reader: None })
     }
 
     /// The lake directory.
@@ -112,9 +147,48 @@ impl Lake {
         &self.root
     }
 
-    /// The directory of a table, as readers glob it (`<root>/<table>`).
+    /// The directory of a table, as readers glob it (`<root>/<table>`), or inside the pinned
+    /// snapshot for a [`Lake::pinned`] reader.
     pub fn table_dir(&self, table: &str) -> PathBuf {
-        self.root.join(table)
+        self.tables.join(table)
+    }
+
+    /// This lake as it is published now, for reading several tables from one version while
+    /// writers publish new ones.
+    ///
+    /// The returned reader sees the snapshot that was current when it was made, until it (and
+    /// every clone) is dropped; snapshots are not removed while such a reader exists. A lake
+    /// with nothing published yet is returned as it is.
+    pub fn pinned(&self) -> Result<Lake, LakeError> {
+        let meta = self.root.join(META_DIR);
+        let path = meta.join(READERS);
+        let file = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path).map_err(io_err("opening", &path))?;
+        // Shared before resolving `current`: a collector holds the lock exclusively while it
+        // removes snapshots, so the one resolved below cannot vanish under this reader.
+        flock(&file, libc::LOCK_SH).map_err(io_err("locking", &path))?;
+        let Some(run) = self.current_run() else { return Ok(self.clone()) };
+        Ok(Lake { root: self.root.clone(), tables: meta.join("snapshots").join(run), _reader: Some(std::sync::Arc::new(file)) })
+    }
+
+    /// The same lake read through its live table links: the writers' view, right under the
+    /// write lock (no publication can happen while it is held).
+    pub fn live(&self) -> Lake {
+        Lake { root: self.root.clone(), tables: self.root.clone(), _reader: None }
+    }
+
+    /// A run id no snapshot of this lake has used yet ([`clock::new_run_id`], with a suffix
+    /// when one process starts two runs in one millisecond).
+    pub fn fresh_run_id(&self) -> String {
+        let base = clock::new_run_id();
+        let snapshots = self.root.join(META_DIR).join("snapshots");
+        (0..).map(|k| if k == 0 { base.clone() } else { format!("{base}.{k}") }).find(|id| !snapshots.join(id).exists()).unwrap_or(base)
+    }
+
+    /// Takes the lake's write lock, waiting for another writer to publish (see
+    /// [`set_lock_timeout`]). Hold it from the first read of what a run will replace to
+    /// [`Lake::begin_snapshot_locked`] and its publication.
+    pub fn lock(&self) -> Result<WriteLock, LakeError> {
+        WriteLock::acquire(&self.root)
     }
 
     /// Part files currently published for a table, sorted by name.
@@ -148,15 +222,32 @@ impl Lake {
     /// Waits for the lake's write lock. Every other published table is carried into the snapshot
     /// unchanged; `tables` start empty (callers carry over what they keep).
     pub fn begin_snapshot(&self, run_id: &str, tables: &[&str]) -> Result<Snapshot, LakeError> {
+        self.check_links(tables)?;
+        let lock = self.lock()?;
+        self.begin_snapshot_locked(lock, run_id, tables)
+    }
+
+    fn check_links(&self, tables: &[&str]) -> Result<(), LakeError> {
         for table in tables {
-            let link = self.table_dir(table);
+            let link = self.root.join(table);
             if let Ok(meta) = fs::symlink_metadata(&link) {
                 if !meta.file_type().is_symlink() {
                     return Err(LakeError::NotOurs(link));
                 }
             }
         }
-        let lock = LakeLock::acquire(&self.root)?;
+        Ok(())
+    }
+
+    /// [`Lake::begin_snapshot`] under a lock this run already holds (taken before it read the
+    /// rows it replaces).
+    pub fn begin_snapshot_locked(&self, lock: WriteLock, run_id: &str, tables: &[&str]) -> Result<Snapshot, LakeError> {
+        if lock.key != canonical(&self.root) {
+            return Err(LakeError::ForeignLock { given: lock.key.clone(), lake: self.root.clone() });
+        }
+        self.check_links(tables)?;
+        // Carry-over reads the published lake, never a pinned reader's older version.
+        let live = self.live();
         let dir = self.root.join(META_DIR).join("snapshots").join(run_id);
         fs::create_dir_all(&dir).map_err(io_err("creating", &dir))?;
         let marker = dir.join(INCOMPLETE);
@@ -166,14 +257,14 @@ impl Lake {
             let t = dir.join(table);
             fs::create_dir_all(&t).map_err(io_err("creating", &t))?;
         }
-        let snapshot = Snapshot { lake: self.clone(), run_id: run_id.to_string(), dir, tables: Vec::new(), _lock: lock };
-        for table in self.published_tables()? {
+        let snapshot = Snapshot { lake: live.clone(), run_id: run_id.to_string(), dir, tables: Vec::new(), _lock: lock };
+        for table in live.published_tables()? {
             if tables.contains(&table.as_str()) {
                 continue;
             }
             let t = snapshot.dir.join(&table);
             fs::create_dir_all(&t).map_err(io_err("creating", &t))?;
-            snapshot.carry_over(&table, &self.table_files(&table)?)?;
+            snapshot.carry_over(&table, &live.table_files(&table)?)?;
             all.push(table);
         }
         Ok(Snapshot { tables: all, ..snapshot })
@@ -182,9 +273,10 @@ impl Lake {
     /// Names of the tables currently published (table links that resolve), sorted.
     pub fn published_tables(&self) -> Result<Vec<String>, LakeError> {
         let mut names = Vec::new();
-        for entry in fs::read_dir(&self.root).map_err(io_err("listing", &self.root))?.flatten() {
+        let pinned = self.tables != self.root;
+        for entry in fs::read_dir(&self.tables).map_err(io_err("listing", &self.tables))?.flatten() {
             let path = entry.path();
-            let is_link = fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_symlink());
+            let is_link = pinned || fs::symlink_metadata(&path).is_ok_and(|m| m.file_type().is_symlink());
             let name = entry.file_name().to_string_lossy().into_owned();
             if is_link && !name.starts_with('.') && path.is_dir() {
                 names.push(name);
@@ -215,16 +307,22 @@ impl Lake {
                 }
             }
         }
+        // Pinned readers may be reading a retired snapshot: while one holds `.lake/readers`,
+        // only never-published (incomplete) snapshots go; the retired ones go at a later run.
+        let readers_path = self.root.join(META_DIR).join(READERS);
+        let readers = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&readers_path).map_err(io_err("opening", &readers_path))?;
+        let no_readers = flock(&readers, libc::LOCK_EX | libc::LOCK_NB).is_ok();
         let mut removed = 0;
         for entry in fs::read_dir(&snapshots).map_err(io_err("listing", &snapshots))?.flatten() {
             if live.contains(&entry.file_name()) {
                 continue;
             }
             let marker = entry.path().join(INCOMPLETE);
-            if let Ok(pid) = fs::read_to_string(&marker) {
-                if process_alive(pid.trim()) {
-                    continue;
-                }
+            match fs::read_to_string(&marker) {
+                Ok(pid) if process_alive(pid.trim()) => continue,
+                Ok(_) => {}
+                Err(_) if !no_readers => continue,
+                Err(_) => {}
             }
             fs::remove_dir_all(entry.path()).map_err(io_err("removing", &entry.path()))?;
             removed += 1;
@@ -249,21 +347,70 @@ pub(crate) fn file_batches(path: &Path) -> Result<impl Iterator<Item = Result<Re
 /// The link that names the published snapshot.
 const CURRENT_LINK: &str = "current";
 
+/// The file pinned readers hold a shared lock on.
+const READERS: &str = "readers";
+
+/// How long a writer waits for the lake's lock; `u64::MAX` means forever.
+static LOCK_TIMEOUT_MS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(u64::MAX);
+
+/// Sets how long every writer of this process waits for a lake's write lock before it fails with
+/// [`LakeError::LockTimeout`]; `None` (the default) waits as long as it takes.
+pub fn set_lock_timeout(timeout: Option<std::time::Duration>) {
+    let ms = timeout.map_or(u64::MAX, |t| u64::try_from(t.as_millis()).unwrap_or(u64::MAX - 1));
+    LOCK_TIMEOUT_MS.store(ms, std::sync::atomic::Ordering::Relaxed);
+}
+
+fn lock_timeout() -> Option<std::time::Duration> {
+    match LOCK_TIMEOUT_MS.load(std::sync::atomic::Ordering::Relaxed) {
+        u64::MAX => None,
+        ms => Some(std::time::Duration::from_millis(ms)),
+    }
+}
+
+/// `flock(2)`, retried when a signal interrupts it.
+pub(crate) fn flock(file: &File, op: libc::c_int) -> io::Result<()> {
+    use std::os::fd::AsRawFd;
+    loop {
+        // SAFETY: flock on a descriptor that `file` owns for the duration of the call.
+        if unsafe { libc::flock(file.as_raw_fd(), op) } == 0 {
+            return Ok(());
+        }
+        let err = io::Error::last_os_error();
+        if err.kind() != io::ErrorKind::Interrupted {
+            return Err(err);
+        }
+    }
+}
+
+fn canonical(root: &Path) -> PathBuf {
+    fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf())
+}
+
+/// Text cut to `max` characters, with an ellipsis and the full length when cut.
+pub(crate) fn clip_text(text: &str, max: usize) -> String {
+    let n = text.chars().count();
+    if n <= max {
+        text.to_string()
+    } else {
+        format!("{}… ({n} characters)", text.chars().take(max).collect::<String>())
+    }
+}
+
 /// Lake roots this process holds the write lock of (flock would make a nested writer wait forever).
 static LOCKED_HERE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
-/// The lake's write lock: an exclusive `flock` on `.lake/lock`, released on drop or process death.
+/// The lake's write lock: an exclusive `flock` on `.lake/lock`, released on drop or when the
+/// process dies. The file names its holder, for those who wait.
 #[derive(Debug)]
-struct LakeLock {
+pub struct WriteLock {
     file: File,
     key: PathBuf,
 }
 
-impl LakeLock {
-    fn acquire(root: &Path) -> Result<LakeLock, LakeError> {
-        use std::os::fd::AsRawFd;
+impl WriteLock {
+    fn acquire(root: &Path) -> Result<WriteLock, LakeError> {
         let path = root.join(META_DIR).join("lock");
-        let key = fs::canonicalize(root).unwrap_or_else(|_| root.to_path_buf());
+        let key = canonical(root);
         {
             let mut held = LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner());
             if held.contains(&key) {
@@ -271,31 +418,66 @@ impl LakeLock {
             }
             held.push(key.clone());
         }
-        let release = |key: &PathBuf| LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner()).retain(|k| k != key);
-        let file = match fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path) {
-            Ok(f) => f,
+        match Self::wait_for(&path) {
+            Ok(file) => Ok(WriteLock { file, key }),
             Err(e) => {
-                release(&key);
-                return Err(LakeError::Io { op: "opening", path, source: e });
-            }
-        };
-        // SAFETY: flock on a descriptor this function owns; it blocks until the lock is free.
-        loop {
-            let rc = unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX) };
-            if rc == 0 {
-                break;
-            }
-            let err = io::Error::last_os_error();
-            if err.kind() != io::ErrorKind::Interrupted {
-                release(&key);
-                return Err(LakeError::Io { op: "locking", path, source: err });
+                LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner()).retain(|k| k != &key);
+                Err(e)
             }
         }
-        Ok(LakeLock { file, key })
+    }
+
+    fn wait_for(path: &Path) -> Result<File, LakeError> {
+        use std::os::unix::fs::FileExt;
+        let file = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(path).map_err(io_err("opening", path))?;
+        let started = std::time::Instant::now();
+        let timeout = lock_timeout();
+        let mut told = false;
+        let mut pause = std::time::Duration::from_millis(5);
+        loop {
+            match flock(&file, libc::LOCK_EX | libc::LOCK_NB) {
+                Ok(()) => break,
+                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {}
+                Err(e) => return Err(LakeError::Io { op: "locking", path: path.to_path_buf(), source: e }),
+            }
+            let waited = started.elapsed();
+            if timeout.is_some_and(|t| waited >= t) {
+                return Err(LakeError::LockTimeout { path: path.to_path_buf(), holder: holder(path), waited_s: waited.as_secs_f64() });
+            }
+            if !told {
+                eprintln!("motionlake: waiting for the lake's lock, held by {}", holder(path));
+                told = true;
+            }
+            let pause_now = timeout.map_or(pause, |t| pause.min(t.saturating_sub(waited)));
+            std::thread::sleep(pause_now);
+            pause = (pause * 2).min(std::time::Duration::from_millis(200));
+        }
+        // Who holds it now, for the next writer's message (best effort: the lock is what counts).
+        let command: Vec<String> = std::env::args()
+            .enumerate()
+            .take(3)
+            .map(|(i, a)| if i == 0 { Path::new(&a).file_name().map_or(a.clone(), |n| n.to_string_lossy().into_owned()) } else { a })
+            .collect();
+        let text = format!(
+            "pid {} ({}) since {}\n",
+            std::process::id(),
+            clip_text(&command.join(" "), 80),
+            clock::utc_timestamp(std::time::SystemTime::now())
+        );
+        let _ = file.set_len(0).and_then(|_| file.write_all_at(text.as_bytes(), 0));
+        Ok(file)
     }
 }
 
-impl Drop for LakeLock {
+/// The holder a lock file names, or a plain word when it names none yet.
+fn holder(path: &Path) -> String {
+    match fs::read_to_string(path) {
+        Ok(text) if !text.trim().is_empty() => clip_text(text.trim(), 200),
+        _ => "another process".to_string(),
+    }
+}
+
+impl Drop for WriteLock {
     fn drop(&mut self) {
         let _ = &self.file; // closing the descriptor releases the flock
         LOCKED_HERE.lock().unwrap_or_else(|e| e.into_inner()).retain(|k| k != &self.key);
@@ -309,7 +491,7 @@ pub struct Snapshot {
     run_id: String,
     dir: PathBuf,
     tables: Vec<String>,
-    _lock: LakeLock,
+    _lock: WriteLock,
 }
 
 impl Snapshot {
@@ -380,9 +562,13 @@ impl Snapshot {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file and a rename.
+/// Writes `bytes` to `path` through a temporary file and a rename. The temporary name is this
+/// process' and this call's own, so two writers of one file never write into each other's.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), LakeError> {
-    let tmp = path.with_extension("tmp");
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.{n}.tmp", std::process::id()));
     fs::write(&tmp, bytes).map_err(io_err("writing", &tmp))?;
     File::open(&tmp).and_then(|f| f.sync_all()).map_err(io_err("syncing", &tmp))?;
     fs::rename(&tmp, path).map_err(io_err("renaming", path))

@@ -33,6 +33,8 @@ pub struct SequenceInfo {
     /// BLAKE3 of the source file (empty when it could not be read): later stages tell a changed
     /// take from one they already processed by it.
     pub content_hash: String,
+    /// Mean thigh-to-ankle length in file units, when the take is mapped.
+    pub leg_length: Option<f64>,
 }
 
 fn bad(table: &str, what: &str) -> LakeError {
@@ -83,6 +85,7 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
         let fps = column::<Float64Array>(&b, t, "fps")?;
         let skel = column::<StringArray>(&b, t, "skeleton_id")?;
         let hash = column::<StringArray>(&b, t, "content_hash")?;
+        let leg = column::<Float64Array>(&b, t, "leg_length")?;
         for i in 0..b.num_rows() {
             let ok = status.value(i) == "ok";
             out.push(SequenceInfo {
@@ -95,6 +98,7 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
                 fps: if fps.is_valid(i) { fps.value(i) } else { 0.0 },
                 skeleton_id: text(skel, i),
                 content_hash: text(hash, i),
+                leg_length: leg.is_valid(i).then(|| leg.value(i)).filter(|v| v.is_finite() && *v > 0.0),
             });
         }
     }

@@ -63,9 +63,10 @@ pub struct RunRow {
 /// Appends `row` to the lake's `runs` table, keeping every earlier row.
 pub fn append(lake: &Lake, row: &RunRow) -> Result<(), LakeError> {
     let schema = TableSchema::load(RUNS).map_err(|e| LakeError::Corrupt { table: RUNS.into(), message: e.to_string() })?;
-    let earlier = lake.table_files(RUNS)?;
-    // The run's own tables used its id; this snapshot only adds its row.
+    // The run's own tables used its id; this snapshot only adds its row. The earlier rows are
+    // listed under the snapshot's lock, so two runs ending together both keep their rows.
     let snapshot = lake.begin_snapshot(&format!("{}.runs", row.run_id), &[RUNS])?;
+    let earlier = lake.live().table_files(RUNS)?;
     snapshot.carry_over(RUNS, &earlier)?;
     let text = |v: &str| -> ArrayRef { Arc::new(StringArray::from(vec![v.to_string()])) };
     let opt_text = |v: &Option<String>| -> ArrayRef { Arc::new(StringArray::from(vec![v.clone()])) };

@@ -182,6 +182,10 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
     if !table::valid_model_id(&model_id) {
         return Err(ModelError::new(format!("model id '{model_id}' is not 1 to 64 letters, digits, '-' or '_'")).into());
     }
+    // Held from the first read: an index or another segment run that publishes meanwhile would
+    // otherwise be overwritten by rows computed from what it replaced.
+    let lock = lake.lock()?;
+    let lake = &lake.live();
     let sequences = read::sequences(lake)?;
     let infos = read::image_infos(lake)?;
     let existing = table::existing(lake, &model_id)?;
@@ -225,9 +229,9 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
         return Ok(summary);
     }
     progress.set_length(todo.iter().map(|t| t.2 as u64).sum());
-    let run_id = options.run_id.clone().unwrap_or_else(|| crate::labels::table::new_run_id(lake));
+    let run_id = options.run_id.clone().unwrap_or_else(|| lake.fresh_run_id());
     let replacing: HashSet<String> = todo.iter().map(|t| t.0.clone()).collect();
-    let mut writer = table::SegmentWriter::begin(lake, &run_id, &model_id, &existing, &replacing)?;
+    let mut writer = table::SegmentWriter::begin(lake, lock, &run_id, &model_id, &existing, &replacing)?;
     summary.replaced_segments = writer.replaced_segments;
     let labels = model.card().labels.clone();
     let classes = labels.len();

@@ -14,7 +14,7 @@ use parquet::arrow::ProjectionMask;
 use super::{PredictedSegment, SegmentError};
 use crate::lake::schema::list_item;
 use crate::lake::tables::named_batch;
-use crate::lake::{Lake, LakeError, PartWriter, Snapshot, TableSchema};
+use crate::lake::{Lake, LakeError, PartWriter, Snapshot, TableSchema, WriteLock};
 
 /// Table of predicted segments.
 pub const SEGMENTS: &str = crate::labels::table::SEGMENTS_TABLE;
@@ -95,8 +95,9 @@ pub struct SegmentWriter {
 impl SegmentWriter {
     /// Starts the snapshot: part files without rows to replace are carried over as they are,
     /// files with some are rewritten without those rows.
-    pub fn begin(lake: &Lake, run_id: &str, model_id: &str, existing: &Existing, replacing: &HashSet<String>) -> Result<SegmentWriter, SegmentError> {
-        let snapshot = lake.begin_snapshot(run_id, &TABLES)?;
+    /// `lock` must have been held since `existing` was read.
+    pub fn begin(lake: &Lake, lock: WriteLock, run_id: &str, model_id: &str, existing: &Existing, replacing: &HashSet<String>) -> Result<SegmentWriter, SegmentError> {
+        let snapshot = lake.begin_snapshot_locked(lock, run_id, &TABLES)?;
         let seg_schema = TableSchema::load(SEGMENTS)?;
         let pred_schema = TableSchema::load(FRAME_PREDICTIONS)?;
         let tag = format!("m{model_id}");
