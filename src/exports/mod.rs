@@ -262,7 +262,7 @@ pub fn export(live: &Lake, options: &ExportOptions, out: &Path, progress: &Progr
     std::fs::create_dir_all(out).map_err(io_err("creating the output folder", out))?;
     // Two exports into one folder take turns; the second replaces the first's files whole.
     let lock_path = out.join(OUT_LOCK);
-    let out_lock = std::fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&lock_path).map_err(io_err("opening", &lock_path))?;
+    let out_lock = crate::lake::open_lock_file(&lock_path).map_err(io_err("opening", &lock_path))?;
     if crate::lake::flock(&out_lock, libc::LOCK_EX | libc::LOCK_NB).is_err() {
         eprintln!("motionlake: waiting for {}, written by another export", out.display());
         crate::lake::flock(&out_lock, libc::LOCK_EX).map_err(io_err("locking", &lock_path))?;

@@ -10,7 +10,7 @@ use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 
 use super::IndexError;
-use crate::lake::{flock, LakeError};
+use crate::lake::{flock, open_lock_file, LakeError};
 
 /// Where whole (unsharded) runs stage, under `.lake/`: one directory per run id.
 pub(crate) const PRIVATE: &str = "staging";
@@ -44,7 +44,7 @@ impl Claim {
         let owner = owner_path(&dir);
         let mut told = false;
         let lock = loop {
-            let file = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&owner).map_err(io("opening", &owner))?;
+            let file = open_lock_file(&owner).map_err(io("opening", &owner))?;
             if flock(&file, libc::LOCK_EX | libc::LOCK_NB).is_err() {
                 if !told {
                     eprintln!("motionlake: waiting for {}, staged by another run", dir.display());

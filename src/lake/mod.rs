@@ -162,7 +162,7 @@ impl Lake {
     pub fn pinned(&self) -> Result<Lake, LakeError> {
         let meta = self.root.join(META_DIR);
         let path = meta.join(READERS);
-        let file = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&path).map_err(io_err("opening", &path))?;
+        let file = open_lock_file(&path).map_err(io_err("opening", &path))?;
         // Shared before resolving `current`: a collector holds the lock exclusively while it
         // removes snapshots, so the one resolved below cannot vanish under this reader.
         flock(&file, libc::LOCK_SH).map_err(io_err("locking", &path))?;
@@ -310,7 +310,7 @@ impl Lake {
         // Pinned readers may be reading a retired snapshot: while one holds `.lake/readers`,
         // only never-published (incomplete) snapshots go; the retired ones go at a later run.
         let readers_path = self.root.join(META_DIR).join(READERS);
-        let readers = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(&readers_path).map_err(io_err("opening", &readers_path))?;
+        let readers = open_lock_file(&readers_path).map_err(io_err("opening", &readers_path))?;
         let no_readers = flock(&readers, libc::LOCK_EX | libc::LOCK_NB).is_ok();
         let mut removed = 0;
         for entry in fs::read_dir(&snapshots).map_err(io_err("listing", &snapshots))?.flatten() {
@@ -365,6 +365,12 @@ fn lock_timeout() -> Option<std::time::Duration> {
         u64::MAX => None,
         ms => Some(std::time::Duration::from_millis(ms)),
     }
+}
+
+/// Opens a file that serves only as an `flock` target (lake lock, readers, owners), creating it
+/// if needed and keeping what it holds (a lock file names its holder).
+pub(crate) fn open_lock_file(path: &Path) -> io::Result<File> {
+    fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(path)
 }
 
 /// `flock(2)`, retried when a signal interrupts it.
@@ -429,7 +435,7 @@ impl WriteLock {
 
     fn wait_for(path: &Path) -> Result<File, LakeError> {
         use std::os::unix::fs::FileExt;
-        let file = fs::OpenOptions::new().create(true).truncate(false).read(true).write(true).open(path).map_err(io_err("opening", path))?;
+        let file = open_lock_file(path).map_err(io_err("opening", path))?;
         let started = std::time::Instant::now();
         let timeout = lock_timeout();
         let mut told = false;
