@@ -82,7 +82,7 @@ test: setup browser
 
 bench: setup build
 	$(CARGO) bench --locked --bench ingest
-	$(ORT_ENV) $(CARGO) bench --locked --bench model
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python $(ORT_ENV) $(CARGO) bench --locked --bench model
 
 clean-lake:
 	rm -rf out

@@ -3,15 +3,16 @@
 //! Rows:
 //! - `bvh_anim parse` — the bvh_anim crate parsing the BVH files (the bar to beat), in memory;
 //! - `decode + FK` — motionlake's BVH decoder plus forward kinematics, in memory;
-//! - `index` — `motionlake index` end to end: crawl, read, decode, FK, Parquet (zstd), publish;
+//! - `index` — `motionlake index` end to end: crawl, read, decode, FK, Parquet, publish;
 //!   once without the feature stage and once with it (canonical mapping + motion images).
 //!
-//! Each figure is the best of several repetitions at 1 and 2 threads. Every `index` repetition
-//! writes a fresh lake (a rerun into the same lake is incremental and would read nothing), and
-//! every row states the frames it processed: a row whose count differs from the corpus's (decoded
-//! once up front) stops the bench with an error instead of printing a figure. Run with `make bench`
-//! or `cargo bench --bench ingest`; set `MOTIONLAKE_BENCH_ROOTS` (colon-separated) to measure
-//! other data.
+//! Rows run in rounds at 1 and 2 threads; a round runs every row once, so the machine's drift
+//! hits all rows of a round alike. MB/s is a row's best round; the ratio to bvh_anim is the median
+//! over rounds of the ratio within a round. Every `index` run writes a fresh lake (a rerun into
+//! the same lake is incremental and would read nothing), and every row states the frames it
+//! processed: a row whose count differs from the corpus's (decoded once up front) stops the bench
+//! with an error instead of printing a figure. Run with `make bench` or `cargo bench --bench
+//! ingest`; set `MOTIONLAKE_BENCH_ROOTS` (colon-separated) to measure other data.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -25,7 +26,7 @@ use motionlake::kinematics;
 use motionlake::limits::Limits;
 use rayon::prelude::*;
 
-const REPEATS: usize = 5;
+const REPEATS: usize = 9;
 
 fn roots() -> Vec<PathBuf> {
     if let Ok(list) = std::env::var("MOTIONLAKE_BENCH_ROOTS") {
@@ -35,23 +36,38 @@ fn roots() -> Vec<PathBuf> {
     ["permissive", "bandai1"].iter().map(|d| corpus.join(d)).filter(|p| p.exists()).collect()
 }
 
-/// The best time of [`REPEATS`] runs of `run`, each after its own untimed `prepare`; every run
-/// must process `expected` frames, or the bench stops: a fast row that did less work is a bug in
-/// the bench, not a result.
-fn best<P, R, F>(row: &str, expected: u64, mut prepare: P, mut run: F) -> f64
-where
-    P: FnMut() -> R,
-    F: FnMut(&R) -> u64,
-{
-    let mut best = f64::INFINITY;
-    for repeat in 1..=REPEATS {
-        let input = prepare();
-        let t = Instant::now();
-        let frames = run(&input);
-        best = best.min(t.elapsed().as_secs_f64());
-        assert_eq!(frames, expected, "bench row `{row}`, run {repeat}: processed {frames} frames, the corpus has {expected}");
+/// One row of the table: a name, the frames each run must process, and a timed run whose input
+/// an untimed `prepare` makes.
+struct Row<'a> {
+    name: String,
+    expected: u64,
+    prepare: Box<dyn Fn() -> Option<tempfile::TempDir> + 'a>,
+    run: Box<dyn Fn(Option<&tempfile::TempDir>) -> u64 + 'a>,
+}
+
+/// Every row's time in each of [`REPEATS`] rounds: `times[row][round]`. A round runs every row
+/// once, so a slow spell of the machine (this one's speed drifts by up to 2× within minutes)
+/// slows the rows of that round alike, and a ratio within one round is fair. Every run must
+/// process its row's `expected` frames, or the bench stops: a fast row that did less work is a
+/// bug in the bench, not a result.
+fn rounds(rows: &[Row]) -> Vec<Vec<f64>> {
+    let mut times = vec![Vec::with_capacity(REPEATS); rows.len()];
+    for round in 1..=REPEATS {
+        for (row, times) in rows.iter().zip(&mut times) {
+            let input = (row.prepare)();
+            let t = Instant::now();
+            let frames = (row.run)(input.as_ref());
+            times.push(t.elapsed().as_secs_f64());
+            assert_eq!(frames, row.expected, "bench row `{}`, round {round}: processed {frames} frames, the corpus has {}", row.name, row.expected);
+        }
     }
-    best
+    times
+}
+
+/// The median of some values (the upper one of the middle two).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// Frames in every take of the crawled files (archive members included), decoded once, the
@@ -106,48 +122,48 @@ fn main() {
     let bvh_frames: u64 = bvh_files.iter().map(|b| bvh::decode(b, &limits).map_or(0, |t| t.motion.frame_count() as u64)).sum();
     let index_frames = corpus_frames(&crawl, &DecodeOptions::default());
     println!("{bvh_frames} BVH frames, {index_frames} frames in all (each row below processes exactly these)");
-    println!("{} cores available, best of {REPEATS} runs, each `index` run into a fresh lake\n", std::thread::available_parallelism().map_or(1, |n| n.get()));
+    println!("{} cores available; {REPEATS} rounds, each running every row once (each `index` run into a fresh lake); MB/s and frames/s are a row's best round, `vs bvh_anim` the median over rounds of the ratio within a round\n", std::thread::available_parallelism().map_or(1, |n| n.get()));
     println!("| stage | threads | frames | MB/s | frames/s | vs bvh_anim |");
     println!("|---|---:|---:|---:|---:|---:|");
     for threads in [1, 2] {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
         let bvh_anim_frames = |b: &Vec<u8>| bvh_anim::from_bytes(b).map_or(0, |bvh| bvh.frames().len() as u64);
         let oracle_frames: u64 = bvh_files.iter().map(bvh_anim_frames).sum();
-        let t_oracle = pool.install(|| best("bvh_anim parse", oracle_frames, || (), |_| bvh_files.par_iter().map(bvh_anim_frames).sum()));
-        let t_ours = pool.install(|| {
-            best("decode + FK", bvh_frames, || (), |_| {
-                bvh_files
-                    .par_iter()
-                    .map(|b| match bvh::decode(b, &limits) {
-                        Ok(take) => {
-                            let p = kinematics::world_positions(&take.skeleton, &take.motion);
-                            std::hint::black_box(&p.xyz);
-                            p.frame_count() as u64
-                        }
-                        Err(_) => 0,
-                    })
-                    .sum()
-            })
-        });
-        let mb = bvh_bytes as f64 / 1e6;
-        println!("| bvh_anim parse | {threads} | {oracle_frames} | {:.0} | {:.0} | 1.00 |", mb / t_oracle, oracle_frames as f64 / t_oracle);
-        println!("| decode + FK (BVH) | {threads} | {bvh_frames} | {:.0} | {:.0} | {:.2} |", mb / t_ours, bvh_frames as f64 / t_ours, t_oracle / t_ours);
+        let ours = |b: &Vec<u8>| match bvh::decode(b, &limits) {
+            Ok(take) => {
+                let p = kinematics::world_positions(&take.skeleton, &take.motion);
+                std::hint::black_box(&p.xyz);
+                p.frame_count() as u64
+            }
+            Err(_) => 0,
+        };
+        let pool = &pool;
+        let mut rows = vec![
+            Row { name: "bvh_anim parse".into(), expected: oracle_frames, prepare: Box::new(|| None), run: Box::new(|_| pool.install(|| bvh_files.par_iter().map(bvh_anim_frames).sum())) },
+            Row { name: "decode + FK (BVH)".into(), expected: bvh_frames, prepare: Box::new(|| None), run: Box::new(|_| pool.install(|| bvh_files.par_iter().map(ours).sum())) },
+        ];
         for (label, features) in [("index, no images (--no-images)", None), ("index with motion images", Some(FeatureConfig::default()))] {
             let options = IndexOptions { jobs: threads, decode: DecodeOptions::default(), features, ..IndexOptions::default() };
-            let t_index = best(
-                label,
-                index_frames,
+            let roots = &roots;
+            rows.push(Row {
+                name: format!("{label}: end to end, all files, to Parquet"),
+                expected: index_frames,
                 // A fresh lake per run: the previous run's lake is dropped (removed) outside the clock.
-                || tempfile::tempdir().expect("tempdir"),
-                |tmp| index::run(&roots, &tmp.path().join("lake"), &options, &ProgressBar::hidden()).expect("index").frames,
-            );
-            println!(
-                "| {label}: end to end, all files, to Parquet | {threads} | {index_frames} | {:.0} | {:.0} | {:.2} |",
-                all_bytes as f64 / 1e6 / t_index,
-                index_frames as f64 / t_index,
-                // MB/s over all files against bvh_anim's MB/s over the BVH files, as the issue measures it.
-                (all_bytes as f64 / t_index) / (bvh_bytes as f64 / t_oracle)
-            );
+                prepare: Box::new(|| Some(tempfile::tempdir().expect("tempdir"))),
+                run: Box::new(move |tmp| {
+                    let lake = tmp.expect("a fresh lake").path().join("lake");
+                    index::run(roots, &lake, &options, &ProgressBar::hidden()).expect("index").frames
+                }),
+            });
+        }
+        let times = rounds(&rows);
+        for (i, (row, t)) in rows.iter().zip(&times).enumerate() {
+            // The index rows read every file; their ratio is MB/s over all files against
+            // bvh_anim's MB/s over the BVH files, as the issue measures it.
+            let bytes = if i < 2 { bvh_bytes } else { all_bytes } as f64;
+            let best = t.iter().copied().fold(f64::INFINITY, f64::min);
+            let ratio = median(t.iter().zip(&times[0]).map(|(t, oracle)| (bytes / t) / (bvh_bytes as f64 / oracle)).collect());
+            println!("| {} | {threads} | {} | {:.0} | {:.0} | {ratio:.2} |", row.name, row.expected, bytes / 1e6 / best, row.expected as f64 / best);
         }
     }
 }

@@ -65,8 +65,22 @@ fn written_files_match_their_schema_files() {
             let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(fs::File::open(&f).unwrap()).unwrap();
             assert_eq!(reader.schema().fields(), want.fields(), "{}", f.display());
             let meta = reader.metadata();
-            let codec = meta.row_group(0).column(0).compression();
-            assert!(matches!(codec, parquet::basic::Compression::ZSTD(_)), "{table} is {codec:?}, not zstd");
+            let schema = TableSchema::load(table).unwrap();
+            for chunk in meta.row_group(0).columns() {
+                let path = chunk.column_path().string();
+                let root = path.split('.').next().unwrap();
+                let type_name = &schema.columns.iter().find(|c| c.name == root).unwrap().type_name;
+                let codec = chunk.compression();
+                // The image bytes are LZ4 (a quarter of indexing time under zstd); all else zstd.
+                if type_name == "binary" {
+                    assert_eq!(codec, parquet::basic::Compression::LZ4_RAW, "{table}.{path}");
+                } else {
+                    assert!(matches!(codec, parquet::basic::Compression::ZSTD(_)), "{table}.{path} is {codec:?}, not zstd");
+                }
+                // Floats are split into byte streams (smaller and faster under zstd).
+                let split = chunk.encodings().any(|e| e == parquet::basic::Encoding::BYTE_STREAM_SPLIT);
+                assert_eq!(split, type_name.contains("float"), "{table}.{path} ({type_name}): encodings {:?}", chunk.encodings().collect::<Vec<_>>());
+            }
         }
     }
 }

@@ -87,6 +87,7 @@ fn segments_tile_every_take_and_reruns_never_duplicate() {
     // frame_predictions: one row per frame, probabilities in label order summing to 1, the
     // primitive is their arg-max and confidence its probability.
     let mut per_take: BTreeMap<String, Vec<i32>> = BTreeMap::new();
+    let mut stored: BTreeMap<String, Vec<(i32, Vec<f32>)>> = BTreeMap::new();
     for b in lake.read_table("frame_predictions").unwrap() {
         let ids = b.column_by_name("sequence_id").unwrap().as_any().downcast_ref::<StringArray>().unwrap();
         let frame = b.column_by_name("frame").unwrap().as_any().downcast_ref::<Int32Array>().unwrap();
@@ -103,7 +104,17 @@ fn segments_tile_every_take_and_reruns_never_duplicate() {
             assert_eq!(prim.value(i), model.card().labels[best]);
             assert_eq!(conf.value(i), p.value(best));
             per_take.entry(ids.value(i).to_string()).or_default().push(frame.value(i));
+            stored.entry(ids.value(i).to_string()).or_default().push((frame.value(i), p.values().to_vec()));
         }
+    }
+    // The rows are the model's own numbers for each take, bit for bit: what the parallel run
+    // with its overlapped writer stored equals one plain `predict` of the take's image.
+    for (take, mut rows) in stored {
+        rows.sort_by_key(|r| r.0);
+        let image = read::motion_image(&lake, &take).unwrap().unwrap();
+        let direct = model.predict(&image).unwrap();
+        let got: Vec<f32> = rows.into_iter().flat_map(|r| r.1).collect();
+        assert!(got.iter().zip(&direct).all(|(a, b)| a.to_bits() == b.to_bits()) && got.len() == direct.len(), "{take}: stored probabilities differ from predict()");
     }
     assert_eq!(per_take.len(), mapped.len());
     for s in &mapped {

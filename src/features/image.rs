@@ -430,7 +430,7 @@ impl MotionImage {
 /// Scales canonical positions to bytes and resizes the 19 rows to `resampler.height()` rows.
 ///
 /// Per frame: each value → `ImageScaling::scale` (float, clamped to 0..=255), then the column is
-/// resized on floats and rounded ([`Resampler::resample_u8`]). Fails only when the resampler's
+/// resized on floats and rounded ([`Resampler::resample_rgb_columns`]). Fails only when the resampler's
 /// source is not 19 rows.
 pub fn motion_image(
     positions: &CanonicalPositions,
@@ -469,12 +469,12 @@ pub fn motion_image(
     };
     let height = resampler.height();
     let mut pixels = vec![0u8; frames * height * 3];
-    let mut column = [0f32; ROW_VALUES];
-    for (src, dst) in values.chunks_exact(ROW_VALUES).zip(pixels.chunks_exact_mut(height * 3)) {
-        for (i, (c, &v)) in column.iter_mut().zip(src).enumerate() {
-            *c = scaling.scale(i % 3, v);
+    let mut scaled = vec![0f32; values.len()];
+    for (p, v) in scaled.chunks_exact_mut(3).zip(values.chunks_exact(3)) {
+        for a in 0..3 {
+            p[a] = scaling.scale(a, v[a]);
         }
-        resampler.resample_u8(&column, 3, dst);
     }
+    resampler.resample_rgb_columns(&scaled, &mut pixels);
     Ok((MotionImage { height, frames, pixels }, scaling))
 }

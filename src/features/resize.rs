@@ -13,7 +13,10 @@
 //! - **No antialiasing**: when shrinking (`dst_rows < src_rows`) the kernel is not widened.
 //!
 //! The tap indices and weights depend only on the two sizes, so a [`Resampler`] computes them once
-//! and is reused for every frame of every take.
+//! and is reused for every frame of every take. Output rows that read the same four source rows
+//! form a group (about `dst_rows / src_rows` of them), and the RGB path runs a group as one loop
+//! over its rows with the four source values held: the loop vectorizes, and the arithmetic is the
+//! same in the same order, so the bytes are too.
 
 /// Keys' cubic convolution kernel with `a = -0.5`.
 pub fn keys_cubic(x: f64) -> f64 {
@@ -35,6 +38,10 @@ pub struct Resampler {
     dst_rows: usize,
     /// Per output row: four source row indices (already clamped) and their weights.
     taps: Vec<([usize; 4], [f32; 4])>,
+    /// Runs of consecutive output rows with the same four source rows: (first, end, sources).
+    groups: Vec<(usize, usize, [usize; 4])>,
+    /// `weights[k][d]`: tap `k`'s weight for output row `d` (planar, for the grouped loop).
+    weights: [Vec<f32>; 4],
 }
 
 impl Resampler {
@@ -64,7 +71,22 @@ impl Resampler {
                 (idx, w)
             })
             .collect();
-        Some(Resampler { src_rows, dst_rows, taps })
+        Some(Resampler::from_taps(src_rows, dst_rows, taps))
+    }
+
+    fn from_taps(src_rows: usize, dst_rows: usize, taps: Vec<([usize; 4], [f32; 4])>) -> Resampler {
+        let mut groups: Vec<(usize, usize, [usize; 4])> = Vec::new();
+        let mut weights: [Vec<f32>; 4] = Default::default();
+        for (d, (idx, w)) in taps.iter().enumerate() {
+            match groups.last_mut() {
+                Some(g) if g.2 == *idx => g.1 = d + 1,
+                _ => groups.push((d, d + 1, *idx)),
+            }
+            for (plane, &wk) in weights.iter_mut().zip(w) {
+                plane.push(wk);
+            }
+        }
+        Resampler { src_rows, dst_rows, taps, groups, weights }
     }
 
     /// Source row count.
@@ -124,21 +146,74 @@ impl Resampler {
         }
     }
 
-    /// The motion-image case: three channels, one bounds check per tap rather than per value
-    /// (this runs for every frame of every take).
+    /// The motion-image case, one column.
     fn resample_rgb(&self, src: &[f32], dst: &mut [u8]) {
-        let rgb = |i: usize| -> [f32; 3] {
-            match src.get(i * 3..i * 3 + 3) {
-                Some(&[r, g, b]) => [r, g, b],
-                _ => [0.0; 3], // unreachable: callers checked src holds src_rows rows
+        let (src, n) = (&src[..self.src_rows * 3], self.dst_rows * 3);
+        if dst.len() >= n {
+            self.resample_rgb_columns(src, &mut dst[..n]);
+        } else {
+            // A short `dst` gets the rows that fit, as in the general path.
+            let mut full = vec![0u8; n];
+            self.resample_rgb_columns(src, &mut full);
+            let fit = dst.len() / 3 * 3;
+            dst[..fit].copy_from_slice(&full[..fit]);
+        }
+    }
+
+    /// Resizes many three-channel columns to bytes, exactly as [`resample_u8`](Self::resample_u8)
+    /// does each: `src` holds `src_rows × 3` values per column, `dst` `height × 3` bytes per
+    /// column; columns are taken while both have one left.
+    pub fn resample_rgb_columns(&self, src: &[f32], dst: &mut [u8]) {
+        let h = self.dst_rows;
+        let mut plane = vec![0f32; h];
+        let mut bytes = vec![0u8; 3 * h];
+        for (src, dst) in src.chunks_exact(self.src_rows * 3).zip(dst.chunks_exact_mut(h * 3)) {
+            for c in 0..3 {
+                for &(d0, d1, idx) in &self.groups {
+                    let [s0, s1, s2, s3] = idx.map(|i| src[i * 3 + c]);
+                    let [w0, w1, w2, w3] = [0, 1, 2, 3].map(|k| &self.weights[k][d0..d1]);
+                    for ((((o, &a), &b), &cc), &d) in plane[d0..d1].iter_mut().zip(w0).zip(w1).zip(w2).zip(w3) {
+                        *o = a * s0 + b * s1 + cc * s2 + d * s3;
+                    }
+                }
+                to_bytes(&plane, &mut bytes[c * h..(c + 1) * h]);
             }
-        };
-        for ((idx, w), out) in self.taps.iter().zip(dst.chunks_exact_mut(3)) {
-            let (a, b, c, d) = (rgb(idx[0]), rgb(idx[1]), rgb(idx[2]), rgb(idx[3]));
-            for k in 0..3 {
-                out[k] = to_byte(w[0] * a[k] + w[1] * b[k] + w[2] * c[k] + w[3] * d[k]);
+            let (r, gb) = bytes.split_at(h);
+            let (g, b) = gb.split_at(h);
+            for (((o, &r), &g), &b) in dst.chunks_exact_mut(3).zip(r).zip(g).zip(b) {
+                o.copy_from_slice(&[r, g, b]);
             }
         }
+    }
+}
+
+/// [`to_byte`] of every value, 16 at a time with SSE2 on x86-64 (the scalar conversion was half
+/// of the resize): max/min to 0..=255 (maxps takes 0 for NaN, as the clamp-then-cast does),
+/// + 0.5, truncate, then saturating packs to bytes. The same IEEE operations, so the same bytes.
+fn to_bytes(src: &[f32], dst: &mut [u8]) {
+    let n = src.len().min(dst.len());
+    #[cfg(target_arch = "x86_64")]
+    let done = {
+        use std::arch::x86_64::{
+            _mm_add_ps, _mm_cvttps_epi32, _mm_loadu_ps, _mm_max_ps, _mm_min_ps, _mm_packs_epi32, _mm_packus_epi16, _mm_set1_ps, _mm_storeu_si128, __m128i,
+        };
+        let full = n / 16 * 16;
+        for (s, d) in src[..full].chunks_exact(16).zip(dst[..full].chunks_exact_mut(16)) {
+            // SAFETY: SSE2 is part of x86-64; every load reads 4 floats inside `s` (16 long) and
+            // the store writes 16 bytes inside `d` (16 long).
+            unsafe {
+                let (lo, hi, half) = (_mm_set1_ps(0.0), _mm_set1_ps(255.0), _mm_set1_ps(0.5));
+                let int = |k: usize| _mm_cvttps_epi32(_mm_add_ps(_mm_min_ps(_mm_max_ps(_mm_loadu_ps(s.as_ptr().add(k)), lo), hi), half));
+                let packed = _mm_packus_epi16(_mm_packs_epi32(int(0), int(4)), _mm_packs_epi32(int(8), int(12)));
+                _mm_storeu_si128(d.as_mut_ptr().cast::<__m128i>(), packed);
+            }
+        }
+        full
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let done = 0;
+    for (d, &v) in dst[done..n].iter_mut().zip(&src[done..n]) {
+        *d = to_byte(v);
     }
 }
 
@@ -155,6 +230,63 @@ impl Default for Resampler {
     fn default() -> Self {
         // Both sizes are non-zero constants; the fallback (identity on one row) is unreachable.
         Resampler::with_rows(super::canonical::CANONICAL_COUNT, super::image::DEFAULT_HEIGHT)
-            .unwrap_or(Resampler { src_rows: 1, dst_rows: 1, taps: vec![([0; 4], [0.0, 1.0, 0.0, 0.0])] })
+            .unwrap_or_else(|| Resampler::from_taps(1, 1, vec![([0; 4], [0.0, 1.0, 0.0, 0.0])]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The vector conversion gives [`to_byte`]'s byte for every kind of value, and the tail that
+    /// does not fill a vector is converted too.
+    #[test]
+    fn vector_conversion_matches_the_scalar_one() {
+        let mut values = vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -0.0, 0.0, 0.49999997, 0.5, 1.5, 2.5, 254.5, 254.99998, 255.0, 255.49, 255.5, 256.0, -1e-30, 1e30];
+        values.extend((0..1000).map(|i| i as f32 * 0.2571 - 10.0));
+        for len in [0, 1, 15, 16, 17, 33, values.len()] {
+            let mut got = vec![7u8; len];
+            to_bytes(&values[..len], &mut got);
+            let want: Vec<u8> = values[..len].iter().map(|&v| to_byte(v)).collect();
+            assert_eq!(got, want, "{len} values");
+        }
+    }
+
+    /// The grouped RGB path gives the bytes of the plain per-value formula, column by column,
+    /// on upsizing, downsizing, identity and tiny sizes, with NaN and out-of-range inputs.
+    #[test]
+    fn grouped_rgb_path_gives_the_per_value_bytes() {
+        for (src_rows, dst_rows) in [(19, 224), (19, 10), (19, 19), (5, 7), (1, 3), (2, 64)] {
+            let r = Resampler::with_rows(src_rows, dst_rows).unwrap();
+            let columns = 37;
+            let src: Vec<f32> = (0..columns * src_rows * 3)
+                .map(|i| match i % 11 {
+                    0 => f32::NAN,
+                    1 => -7.5,
+                    2 => 300.0,
+                    3 => 127.5,
+                    _ => ((i * 7919) % 2560) as f32 / 10.0,
+                })
+                .collect();
+            let mut got = vec![0u8; columns * dst_rows * 3];
+            r.resample_rgb_columns(&src, &mut got);
+            for (k, (s, g)) in src.chunks_exact(src_rows * 3).zip(got.chunks_exact(dst_rows * 3)).enumerate() {
+                let want: Vec<u8> = r
+                    .taps
+                    .iter()
+                    .flat_map(|(idx, w)| (0..3).map(move |c| to_byte(w[0] * s[idx[0] * 3 + c] + w[1] * s[idx[1] * 3 + c] + w[2] * s[idx[2] * 3 + c] + w[3] * s[idx[3] * 3 + c])))
+                    .collect();
+                assert_eq!(g, &want[..], "{src_rows} → {dst_rows} rows, column {k}");
+            }
+            // One column through resample_u8; a short dst gets the whole rows that fit.
+            let mut one = vec![0u8; dst_rows * 3];
+            r.resample_u8(&src[..src_rows * 3], 3, &mut one);
+            assert_eq!(one, got[..dst_rows * 3]);
+            let mut short = vec![9u8; dst_rows * 3 - 2];
+            r.resample_u8(&src[..src_rows * 3], 3, &mut short);
+            let fit = (dst_rows * 3 - 2) / 3 * 3;
+            assert_eq!(short[..fit], got[..fit]);
+            assert!(short[fit..].iter().all(|&b| b == 9));
+        }
     }
 }

@@ -47,7 +47,7 @@ use std::path::{Path, PathBuf};
 use arrow_array::RecordBatch;
 use arrow_schema::SchemaRef;
 use parquet::arrow::ArrowWriter;
-use parquet::basic::{Compression, ZstdLevel};
+use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
 use parquet::schema::types::ColumnPath;
 
@@ -217,6 +217,19 @@ impl Lake {
         Ok(batches)
     }
 
+    /// Reads only `columns` of a table, part files in parallel (on the current rayon pool); the
+    /// batches come in part-file order. A column the table does not have is an error.
+    pub fn read_columns(&self, table: &str, columns: &[&str]) -> Result<Vec<RecordBatch>, LakeError> {
+        use rayon::prelude::*;
+        let files = self.table_files(table)?;
+        let per_file: Vec<Result<Vec<RecordBatch>, LakeError>> = files.par_iter().map(|path| projected_batches(path, table, columns)).collect();
+        let mut batches = Vec::new();
+        for file in per_file {
+            batches.extend(file?);
+        }
+        Ok(batches)
+    }
+
     /// Starts a snapshot for `run_id` that will replace `tables` when published.
     ///
     /// Waits for the lake's write lock. Every other published table is carried into the snapshot
@@ -342,6 +355,24 @@ pub(crate) fn file_batches(path: &Path) -> Result<impl Iterator<Item = Result<Re
         .and_then(|b| b.build())
         .map_err(|source| LakeError::Parquet { path: path.to_path_buf(), source })?;
     Ok(reader.map(move |batch| batch.map_err(|e| LakeError::Parquet { path: path.to_path_buf(), source: e.into() })))
+}
+
+/// The batches of one part file with only `columns`, in the file's column order.
+fn projected_batches(path: &Path, table: &str, columns: &[&str]) -> Result<Vec<RecordBatch>, LakeError> {
+    let parquet_err = |source| LakeError::Parquet { path: path.to_path_buf(), source };
+    let file = File::open(path).map_err(io_err("opening", path))?;
+    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+    let fields = builder.schema().fields();
+    let mut roots = Vec::with_capacity(columns.len());
+    for name in columns {
+        match fields.iter().position(|f| f.name() == name) {
+            Some(i) => roots.push(i),
+            None => return Err(LakeError::Corrupt { table: table.to_string(), message: format!("{} has no column '{name}'", path.display()) }),
+        }
+    }
+    let mask = parquet::arrow::ProjectionMask::roots(builder.parquet_schema(), roots);
+    let reader = builder.with_projection(mask).build().map_err(parquet_err)?;
+    reader.map(|batch| batch.map_err(|e| parquet_err(e.into()))).collect()
 }
 
 /// The link that names the published snapshot.
@@ -610,7 +641,12 @@ struct OpenPart {
     rows: usize,
 }
 
-/// Writer settings for every table: zstd, dictionaries only where values repeat.
+/// Writer settings for every table: zstd, dictionaries only where values repeat, floats split
+/// into byte streams, and the motion-image bytes in LZ4.
+///
+/// Measured on the shared corpus (docs/benchmarks.md): byte-stream-split floats compress 13 %
+/// smaller and faster under zstd; zstd on `motion_images.pixels` was a quarter of indexing time,
+/// and LZ4 does that column 2.4× faster for 11 % more bytes. DuckDB and pyarrow read both.
 fn writer_properties(schema: &TableSchema) -> WriterProperties {
     let mut props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(ZstdLevel::default()))
@@ -619,17 +655,20 @@ fn writer_properties(schema: &TableSchema) -> WriterProperties {
         .set_dictionary_enabled(false);
     for column in &schema.columns {
         let path = ColumnPath::from(column.name.as_str());
-        if column.type_name == "utf8" {
-            props = props.set_column_dictionary_enabled(path, true);
-        } else if column.type_name == "binary" {
-            // Nobody filters on an image column's min/max; comparing 672-byte values costs.
-            props = props.set_column_statistics_enabled(path, EnabledStatistics::None);
-        } else if column.type_name.starts_with("list<") {
-            // Min/max of a list of joint positions answers no query; skip the cost.
-            props = props.set_column_statistics_enabled(
-                ColumnPath::new(vec![column.name.clone(), "list".into(), "item".into()]),
-                EnabledStatistics::None,
-            );
+        let leaf = ColumnPath::new(vec![column.name.clone(), "list".into(), "item".into()]);
+        match column.type_name.as_str() {
+            "utf8" => props = props.set_column_dictionary_enabled(path, true),
+            "binary" => {
+                // Nobody filters on an image column's min/max; comparing 672-byte values costs.
+                props = props.set_column_statistics_enabled(path.clone(), EnabledStatistics::None).set_column_compression(path, Compression::LZ4_RAW);
+            }
+            "float32" | "float64" => props = props.set_column_encoding(path, Encoding::BYTE_STREAM_SPLIT),
+            "list<float32>" | "list<float64>" => {
+                // Min/max of a list of joint positions answers no query; skip the cost.
+                props = props.set_column_statistics_enabled(leaf.clone(), EnabledStatistics::None).set_column_encoding(leaf, Encoding::BYTE_STREAM_SPLIT);
+            }
+            t if t.starts_with("list<") => props = props.set_column_statistics_enabled(leaf, EnabledStatistics::None),
+            _ => {}
         }
     }
     props.build()

@@ -211,29 +211,35 @@ pub fn motion_image(lake: &Lake, sequence_id: &str) -> Result<Option<crate::feat
 /// over `motion_images`.
 pub fn motion_images(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMap<String, crate::features::MotionImage>, LakeError> {
     let t = "motion_images";
-    let mut parts: HashMap<String, Vec<(i32, Vec<u8>)>> = HashMap::new();
-    for b in lake.read_table(t)? {
-        let id = column::<StringArray>(&b, t, "sequence_id")?;
-        let frame = column::<Int32Array>(&b, t, "frame")?;
-        let pixels = column::<arrow_array::BinaryArray>(&b, t, "pixels")?;
-        for i in 0..b.num_rows() {
+    let batches = lake.read_columns(t, &["sequence_id", "frame", "pixels"])?;
+    // Per take: (frame, batch, row); the bytes are copied once, into the take's image.
+    let mut rows: HashMap<&str, Vec<(i32, usize, usize)>> = HashMap::new();
+    let mut columns = Vec::with_capacity(batches.len());
+    for b in &batches {
+        columns.push((column::<StringArray>(b, t, "sequence_id")?, column::<Int32Array>(b, t, "frame")?, column::<arrow_array::BinaryArray>(b, t, "pixels")?));
+    }
+    for (k, (id, frame, _)) in columns.iter().enumerate() {
+        for i in 0..id.len() {
             let sid = id.value(i);
             if wanted.is_some_and(|w| !w.contains(sid)) {
                 continue;
             }
-            parts.entry(sid.to_string()).or_default().push((frame.value(i), pixels.value(i).to_vec()));
+            rows.entry(sid).or_default().push((frame.value(i), k, i));
         }
     }
-    let mut out = HashMap::with_capacity(parts.len());
-    for (id, mut columns) in parts {
-        columns.sort_by_key(|(f, _)| *f);
-        let bytes = columns[0].1.len();
-        if bytes == 0 || bytes % 3 != 0 || columns.iter().enumerate().any(|(k, (f, p))| *f as usize != k || p.len() != bytes) {
+    let mut out = HashMap::with_capacity(rows.len());
+    for (id, mut take) in rows {
+        take.sort_unstable_by_key(|&(f, _, _)| f);
+        let pixels_of = |&(_, k, i): &(i32, usize, usize)| columns[k].2.value(i);
+        let bytes = take.first().map_or(0, |r| pixels_of(r).len());
+        if bytes == 0 || bytes % 3 != 0 || take.iter().enumerate().any(|(n, r)| r.0 as usize != n || pixels_of(r).len() != bytes) {
             return Err(bad(t, &format!("take {id}: frames are not 0..n of equal height")));
         }
-        let frames = columns.len();
-        let pixels = columns.into_iter().flat_map(|(_, p)| p).collect();
-        out.insert(id, crate::features::MotionImage { height: bytes / 3, frames, pixels });
+        let mut pixels = Vec::with_capacity(take.len() * bytes);
+        for r in &take {
+            pixels.extend_from_slice(pixels_of(r));
+        }
+        out.insert(id.to_string(), crate::features::MotionImage { height: bytes / 3, frames: take.len(), pixels });
     }
     Ok(out)
 }

@@ -251,36 +251,62 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
         let wanted: HashSet<String> = group.iter().map(|t| t.0.clone()).collect();
         let images = read::motion_images(lake, Some(&wanted))?;
         let t0 = Instant::now();
-        let results: Vec<(&(String, f64, usize, String), Result<Vec<f32>, ModelError>)> = group
-            .par_iter()
-            .map(|t| {
+        // The pool infers while this thread's helper writes finished takes, in order: encoding a
+        // take's rows overlaps the next takes' inference instead of following all of it (on short
+        // takes the writing is a fifth of the run).
+        let (done, finished) = std::sync::mpsc::channel::<(usize, Result<Vec<f32>, ModelError>)>();
+        let failed = std::sync::atomic::AtomicBool::new(false);
+        let (totals, writer, labels, failed, group) = (&mut summary, &mut writer, &labels, &failed, &group);
+        let written = std::thread::scope(|scope| {
+            let helper = scope.spawn(move || -> Result<(), SegmentError> {
+                let mut waiting: BTreeMap<usize, Result<Vec<f32>, ModelError>> = BTreeMap::new();
+                let mut next = 0;
+                for (i, result) in finished {
+                    waiting.insert(i, result);
+                    while let Some(result) = waiting.remove(&next) {
+                        let (id, fps, _, hash) = group[next];
+                        next += 1;
+                        let probabilities = match result {
+                            Ok(p) => p,
+                            Err(e) => {
+                                totals.skipped.push(SkippedTake { sequence_id: id.clone(), reason: e.to_string() });
+                                continue;
+                            }
+                        };
+                        let frames = probabilities.len() / classes.max(1);
+                        let segments = segments_from_probabilities(&probabilities, classes);
+                        for s in &segments {
+                            *totals.per_class.entry(labels[s.class].clone()).or_default() += 1;
+                        }
+                        if let Err(e) = writer.write_take(id, hash, *fps, labels, &probabilities, &segments) {
+                            failed.store(true, std::sync::atomic::Ordering::Relaxed);
+                            return Err(e);
+                        }
+                        totals.takes += 1;
+                        totals.frames += frames;
+                        totals.segments += segments.len();
+                    }
+                }
+                Ok(())
+            });
+            group.par_iter().enumerate().for_each_with(done, |done, (i, t)| {
+                if failed.load(std::sync::atomic::Ordering::Relaxed) {
+                    return; // the writer stopped; the run fails with its error
+                }
                 let r = match images.get(&t.0) {
                     Some(image) => model.predict(image),
                     None => Err(ModelError::new("the take has no rows in motion_images")),
                 };
                 progress.inc(t.2 as u64);
-                (*t, r)
-            })
-            .collect();
-        summary.inference_seconds += t0.elapsed().as_secs_f64();
-        for ((id, fps, _, hash), result) in results {
-            let probabilities = match result {
-                Ok(p) => p,
-                Err(e) => {
-                    summary.skipped.push(SkippedTake { sequence_id: id.clone(), reason: e.to_string() });
-                    continue;
-                }
-            };
-            let frames = probabilities.len() / classes.max(1);
-            let segments = segments_from_probabilities(&probabilities, classes);
-            for s in &segments {
-                *summary.per_class.entry(labels[s.class].clone()).or_default() += 1;
-            }
-            writer.write_take(id, hash, *fps, &labels, &probabilities, &segments)?;
-            summary.takes += 1;
-            summary.frames += frames;
-            summary.segments += segments.len();
-        }
+                // Fails only once the helper has returned with an error, which the join reports.
+                let _ = done.send((i, r));
+            });
+            let inferred = t0.elapsed().as_secs_f64();
+            let written = helper.join().unwrap_or_else(|_| Err(ModelError::new("the segment writer thread panicked").into()));
+            (inferred, written)
+        });
+        summary.inference_seconds += written.0;
+        written.1?;
     }
     writer.publish()?;
     summary.run_id = Some(run_id);
