@@ -13,9 +13,9 @@
 //! A single-process run ([`run`]) is shard 1/1 staged and committed at once. A run killed at any
 //! point leaves the published lake as it was; the next run starts its shard again.
 //!
-//! Each worker thread owns its own part-file writers, so Parquet encoding and zstd run in parallel
-//! and nothing is collected in memory beyond one take per thread. Files are handed out largest
-//! first through a shared counter, which keeps both cores busy to the end of the run.
+//! Each worker thread owns its own part-file writers, so Parquet encoding and compression run in
+//! parallel and nothing is collected in memory beyond one take per thread. Files are handed out
+//! largest first through a shared counter, which keeps both cores busy to the end of the run.
 //! A bad file becomes a `sequences` row with status 'error'; only lake failures stop the run.
 
 mod commit;

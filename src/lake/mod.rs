@@ -29,7 +29,7 @@
 //!   removed while no pinned reader exists.
 //!
 //! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
-//! (zstd) plus the published symlinks.
+//! (zstd, floats byte-stream-split, image bytes LZ4) plus the published symlinks.
 
 pub mod clock;
 pub mod compact;
