@@ -253,7 +253,7 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
         let t0 = Instant::now();
         // The pool infers while this thread's helper writes finished takes, in order: encoding a
         // take's rows overlaps the next takes' inference instead of following all of it (on short
-        // takes the writing is a fifth of the run).
+        // takes, reading and writing were a third of the run).
         let (done, finished) = std::sync::mpsc::channel::<(usize, Result<Vec<f32>, ModelError>)>();
         let failed = std::sync::atomic::AtomicBool::new(false);
         let (totals, writer, labels, failed, group) = (&mut summary, &mut writer, &labels, &failed, &group);
