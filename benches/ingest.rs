@@ -36,10 +36,11 @@ fn roots() -> Vec<PathBuf> {
     ["permissive", "bandai1"].iter().map(|d| corpus.join(d)).filter(|p| p.exists()).collect()
 }
 
-/// One row of the table: a name, the frames each run must process, and a timed run whose input
-/// an untimed `prepare` makes.
+/// One row of the table: a name, the bytes its MB/s counts, the frames each run must process, and
+/// a timed run whose input an untimed `prepare` makes.
 struct Row<'a> {
     name: String,
+    bytes: u64,
     expected: u64,
     prepare: Box<dyn Fn() -> Option<tempfile::TempDir> + 'a>,
     run: Box<dyn Fn(Option<&tempfile::TempDir>) -> u64 + 'a>,
@@ -139,14 +140,17 @@ fn main() {
         };
         let pool = &pool;
         let mut rows = vec![
-            Row { name: "bvh_anim parse".into(), expected: oracle_frames, prepare: Box::new(|| None), run: Box::new(|_| pool.install(|| bvh_files.par_iter().map(bvh_anim_frames).sum())) },
-            Row { name: "decode + FK (BVH)".into(), expected: bvh_frames, prepare: Box::new(|| None), run: Box::new(|_| pool.install(|| bvh_files.par_iter().map(ours).sum())) },
+            Row { name: "bvh_anim parse".into(), bytes: bvh_bytes, expected: oracle_frames, prepare: Box::new(|| None), run: Box::new(|_| pool.install(|| bvh_files.par_iter().map(bvh_anim_frames).sum())) },
+            Row { name: "decode + FK (BVH)".into(), bytes: bvh_bytes, expected: bvh_frames, prepare: Box::new(|| None), run: Box::new(|_| pool.install(|| bvh_files.par_iter().map(ours).sum())) },
         ];
         for (label, features) in [("index, no images (--no-images)", None), ("index with motion images", Some(FeatureConfig::default()))] {
             let options = IndexOptions { jobs: threads, decode: DecodeOptions::default(), features, ..IndexOptions::default() };
             let roots = &roots;
             rows.push(Row {
                 name: format!("{label}: end to end, all files, to Parquet"),
+                // The index rows read every file; their ratio is MB/s over all files against
+                // bvh_anim's MB/s over the BVH files, as the issue measures it.
+                bytes: all_bytes,
                 expected: index_frames,
                 // A fresh lake per run: the previous run's lake is dropped (removed) outside the clock.
                 prepare: Box::new(|| Some(tempfile::tempdir().expect("tempdir"))),
@@ -157,10 +161,9 @@ fn main() {
             });
         }
         let times = rounds(&rows);
-        for (i, (row, t)) in rows.iter().zip(&times).enumerate() {
-            // The index rows read every file; their ratio is MB/s over all files against
-            // bvh_anim's MB/s over the BVH files, as the issue measures it.
-            let bytes = if i < 2 { bvh_bytes } else { all_bytes } as f64;
+        // Row 0 is bvh_anim, the reference of every ratio.
+        for (row, t) in rows.iter().zip(&times) {
+            let bytes = row.bytes as f64;
             let best = t.iter().copied().fold(f64::INFINITY, f64::min);
             let ratio = median(t.iter().zip(&times[0]).map(|(t, oracle)| (bytes / t) / (bvh_bytes as f64 / oracle)).collect());
             println!("| {} | {threads} | {} | {:.0} | {:.0} | {ratio:.2} |", row.name, row.expected, bytes / 1e6 / best, row.expected as f64 / best);
