@@ -22,6 +22,9 @@ ORT_STAMP := $(VENV)/.onnxruntime-$(ORT_VERSION)
 # scipy for the graph export's test: Morphable Graphs evaluates its splines with scipy's splev.
 SCIPY_PACKAGES := scipy==1.17.1
 SCIPY_STAMP := $(VENV)/.scipy-1.17.1
+# Pillow for the motion image test that compares our bicubic resize with PIL's.
+PILLOW_PACKAGES := pillow==12.1.1
+PILLOW_STAMP := $(VENV)/.pillow-12.1.1
 # Found by the shell when a recipe line runs, i.e. after setup installed the wheel (make's own
 # wildcard would be expanded before that). A caller's ORT_DYLIB_PATH wins.
 ORT_LIB = $$(ls $(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) 2>/dev/null | head -n 1)
@@ -29,7 +32,7 @@ ORT_ENV = ORT_DYLIB_PATH="$${ORT_DYLIB_PATH:-$(ORT_LIB)}"
 
 .PHONY: run test setup browser build bench clean-lake
 
-setup: $(VENV)/.ready $(ORT_STAMP) $(SCIPY_STAMP)
+setup: $(VENV)/.ready $(ORT_STAMP) $(SCIPY_STAMP) $(PILLOW_STAMP)
 
 # Debian's Chromium, for the test that opens the run report in a headless browser.
 browser:
@@ -52,6 +55,10 @@ $(ORT_STAMP): $(VENV)/.ready
 
 $(SCIPY_STAMP): $(VENV)/.ready
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(SCIPY_PACKAGES)
+	touch $@
+
+$(PILLOW_STAMP): $(VENV)/.ready
+	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(PILLOW_PACKAGES)
 	touch $@
 
 build:
@@ -78,7 +85,7 @@ run: setup build
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
 test: setup browser
-	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 $(ORT_ENV) $(CARGO) test --release --locked
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace
 
 bench: setup build
 	$(CARGO) bench --locked --bench ingest

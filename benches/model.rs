@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use motionlake::features::MotionImage;
-use motionlake::labels::noise::SplitMix64;
+use motionlake::random::SplitMix64;
 use motionlake::model::dtfcn::{Architecture, DtFcn};
 use motionlake::model::onnx;
 use motionlake::model::runtime::SegmentModel;

@@ -23,7 +23,7 @@ fn small_limits() -> Limits {
 }
 
 fn options() -> DecodeOptions {
-    DecodeOptions { gltf_fps: 30.0, limits: small_limits() }
+    DecodeOptions { gltf_fps: 30.0, limits: small_limits(), strict: false }
 }
 
 /// Decodes `data` as BVH and, when it decodes, runs forward kinematics over every frame.

@@ -5,20 +5,17 @@
 //! [`lake`]; then [`labels`] → [`model`] → [`segments`] → [`exports`] (motion graphs, Morphable
 //! Graphs packages). [`index`] wires the first stages together for `motionlake index`. The in-memory model shared by all
 //! stages is [`motion`]; its module doc states units, axes and quaternion order once.
+//!
+//! Each stage is a crate of its own (`crates/`); this crate gathers them under one name, so that
+//! `motionlake::decode::bvh` is the decoder wherever it lives, and holds the command line.
 #![deny(missing_docs)]
 
-pub mod decode;
-pub mod exports;
-pub mod features;
+pub use motionlake_decode::{archive, crawl, decode, limits, motion};
+pub use motionlake_features::{features, kinematics};
+pub use motionlake_lake::{index, lake};
+pub use motionlake_labels::labels;
+pub use motionlake_model::{model, segments};
+pub use motionlake_exports::exports;
+pub use motionlake_random as random;
 #[doc(hidden)]
 pub mod fuzzing;
-pub mod kinematics;
-pub mod labels;
-pub mod limits;
-pub mod model;
-pub mod motion;
-pub mod segments;
-pub mod archive;
-pub mod crawl;
-pub mod index;
-pub mod lake;

@@ -18,7 +18,8 @@ fn main() -> ExitCode {
     match cli::run(args) {
         Ok(code) => code,
         Err(e) => {
-            eprintln!("motionlake: error: {e:#}");
+            // Errors quote input (a TOML line with its caret, a CSV cell): every line is bounded.
+            eprintln!("motionlake: error: {}", motionlake::limits::clip_lines(&format!("{e:#}"), 240, 40));
             ExitCode::from(cli::EXIT_FATAL)
         }
     }

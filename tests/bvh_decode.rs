@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use glam::{Quat, Vec3};
-use motionlake::decode::bvh::decode;
+use motionlake::decode::bvh::{decode, decode_strict};
 use motionlake::decode::{DecodeError, ErrorKind};
 use motionlake::kinematics::{world_positions, WorldPositions};
 use motionlake::limits::Limits;
@@ -594,10 +594,50 @@ fn bad_nan_or_inf_in_offset() {
 }
 
 #[test]
-fn bad_fewer_values() {
-    // 3 frames × 9 channels declared, 23 values present; the file has 21 lines.
-    let e = decode_err("bad/fewer_values.bvh");
+fn a_short_last_frame_keeps_the_whole_frames_and_strict_refuses_it() {
+    // 3 frames × 9 channels declared, 23 values present (5 of the last frame); 21 lines.
+    let take = decode_ok("bad/fewer_values.bvh");
+    assert_eq!(take.motion.frame_count(), 2);
+    assert_eq!(take.warnings.len(), 1, "{:?}", take.warnings);
+    let w = &take.warnings[0];
+    assert!(w.contains("declares 3 frames") && w.contains("5 of its 9 values") && w.contains("kept the 2 whole frames"), "{w}");
+    let e = decode_strict(&fixture("bad/fewer_values.bvh"), &Limits::default()).unwrap_err();
     check_err_at_end(&e, ErrorKind::BadNumber, 21, &["23 of 27", "fewer values"]);
+}
+
+/// A real file whose `Frames:` says one more than it holds, as a resampling script that writes
+/// `Frames: (n+1)/2` leaves it: the frames it holds decode exactly as the correct file's do. Two
+/// more than it holds is an error, strict or not.
+#[test]
+fn a_real_file_declaring_one_frame_too_many_keeps_every_frame_it_holds() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data/games105/walk_forward.bvh");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let good = decode(text.as_bytes(), &Limits::default()).unwrap();
+    let n = good.motion.frame_count();
+    assert!(n > 100, "{n}");
+    let declare = |frames: usize| {
+        let line = text.lines().find(|l| l.trim_start().starts_with("Frames:")).unwrap();
+        text.replacen(line, &format!("Frames: {frames}"), 1)
+    };
+
+    let one_more = declare(n + 1);
+    let kept = decode(one_more.as_bytes(), &Limits::default()).unwrap();
+    assert_eq!(kept.motion.frame_count(), n);
+    assert_eq!(kept.motion.translations, good.motion.translations);
+    assert_eq!(kept.motion.rotations, good.motion.rotations);
+    let channels: usize = good.skeleton.joints.iter().map(|j| j.channels.len()).sum();
+    assert_eq!(
+        kept.warnings,
+        vec![format!("declares {} frames but the file ends inside the last one (0 of its {channels} values present): kept the {n} whole frames", n + 1)]
+    );
+    let e = decode_strict(one_more.as_bytes(), &Limits::default()).unwrap_err();
+    assert!(e.message.contains("fewer values than declared"), "{e}");
+
+    for frames in [n + 2, n + 10] {
+        let e = decode(declare(frames).as_bytes(), &Limits::default()).unwrap_err();
+        assert_eq!(e.kind, ErrorKind::BadNumber);
+        assert!(e.message.contains(&format!("in frame {n} of {frames}")) && e.message.contains("fewer values than declared"), "{e}");
+    }
 }
 
 #[test]
@@ -742,7 +782,7 @@ fn every_odd_fixture_decodes() {
 }
 
 // ---------------------------------------------------------------------------------------------
-// Known decoder bugs (see the test report): enable once src/decode/bvh.rs is fixed
+// Known decoder bugs (see the test report): enable once crates/decode/src/decode/bvh.rs is fixed
 // ---------------------------------------------------------------------------------------------
 
 #[test]

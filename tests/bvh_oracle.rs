@@ -11,7 +11,9 @@
 //! - `cmu_16_27_root_follows_the_file`: the root of CMU 16_27 sits where the file's first three
 //!   motion values put it, read straight from the text.
 //!
-//! Each test skips, saying so, where the corpus is absent.
+//! Each test skips, saying so, where the corpus is absent; under `make test` that fails it instead.
+
+mod common;
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
@@ -39,7 +41,7 @@ fn is_bvh(path: &Path) -> bool {
 fn corpus_files(test: &str) -> Option<Vec<PathBuf>> {
     let root = corpus_root();
     if !root.is_dir() {
-        println!("SKIP {test}: no corpus at {}", root.display());
+        common::skip(&format!("{test}: no corpus at {}", root.display()));
         return None;
     }
     let mut files = Vec::new();
@@ -67,7 +69,7 @@ fn corpus_files(test: &str) -> Option<Vec<PathBuf>> {
     }
     files.sort();
     if files.is_empty() {
-        println!("SKIP {test}: no .bvh files under {}", root.display());
+        common::skip(&format!("{test}: no .bvh files under {}", root.display()));
         return None;
     }
     Some(files)
@@ -472,7 +474,7 @@ fn bones_keep_their_length() {
 fn cmu_16_27_root_follows_the_file() {
     let path = corpus_root().join("permissive/cmu/16_27.bvh");
     if !path.is_file() {
-        println!("SKIP cmu_16_27_root_follows_the_file: {} is absent", path.display());
+        common::skip(&format!("cmu_16_27_root_follows_the_file: {} is absent", path.display()));
         return;
     }
     let text = String::from_utf8(std::fs::read(&path).unwrap()).unwrap();

@@ -117,7 +117,7 @@ fn bandai_takes_round_trip() {
         if path.exists() {
             round_trip_bvh(&path);
         } else {
-            eprintln!("SKIP: {} is absent", path.display());
+            common::skip(&format!("{} is absent", path.display()));
         }
     }
 }

@@ -283,10 +283,7 @@ fn spline_models_give_back_their_clips() {
     assert_eq!(*model.spline.knots.last().unwrap(), 59.0);
 
     // The loader's way, with scipy: splev at the canonical frames gives back the clip.
-    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
-        eprintln!("SKIP: MOTIONLAKE_PYTHON is not set (make test sets it to the setup venv, which has scipy)");
-        return;
-    };
+    let Some(python) = common::python_with(&["numpy", "scipy"]) else { return };
     let frames = morphable::quaternion_frames(&take, 100..160);
     let expected = tmp.path().join("expected.json");
     fs::write(&expected, serde_json::to_string(&frames).unwrap()).unwrap();
@@ -428,3 +425,50 @@ fn a_missing_source_file_is_a_problem_row_not_a_failure() {
     assert!(csv.contains("16_34.bvh"));
 }
 
+
+/// A take that only reads under raised limits (a zip member compressed 1000:1, over the default
+/// `max_ratio` of 200) is read again by the export with the limits `index` used, which the
+/// manifest records; with the defaults the same member would be refused.
+#[test]
+fn exports_read_sources_again_with_the_options_they_were_indexed_with() {
+    use motionlake::archive::ArchiveLimits;
+    use motionlake::exports::takes::{self, SourceIndex};
+    use std::io::Write;
+
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("src");
+    fs::create_dir_all(&src).unwrap();
+    // CMU 16_27's skeleton holding its rest pose (every channel 0) for 6,000 frames: a member
+    // that deflate squeezes far past 200:1.
+    let text = fs::read_to_string(common::sample_data().join("cmu/16_27.bvh")).unwrap();
+    let (head, motion) = text.split_once("MOTION").unwrap();
+    let first_pose = motion.lines().map(str::trim).find(|l| l.starts_with(|c: char| c.is_ascii_digit() || c == '-') && l.contains(' ')).unwrap();
+    let frame_time = motion.lines().find(|l| l.trim_start().starts_with("Frame Time")).unwrap();
+    let rest_pose = vec!["0"; first_pose.split_whitespace().count()].join(" ");
+    let still = format!("{head}MOTION\nFrames: 6000\n{frame_time}\n{}", format!("{rest_pose}\n").repeat(6000));
+    let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
+    w.start_file("takes/still.bvh", zip::write::SimpleFileOptions::default().compression_method(zip::CompressionMethod::Deflated)).unwrap();
+    w.write_all(still.as_bytes()).unwrap();
+    fs::write(src.join("still.zip"), w.finish().unwrap().into_inner()).unwrap();
+
+    let raised = ArchiveLimits { max_ratio: 100_000, ..ArchiveLimits::default() };
+    let lake_dir = tmp.path().join("lake");
+    let defaults = index::run(std::slice::from_ref(&src), &tmp.path().join("default-lake"), &IndexOptions { jobs: 1, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
+    assert_eq!(defaults.takes, 0, "the default max_ratio refuses the member");
+    let s = index::run(std::slice::from_ref(&src), &lake_dir, &IndexOptions { jobs: 1, archive: raised, ..IndexOptions::default() }, &ProgressBar::hidden()).unwrap();
+    assert_eq!(s.takes, 1, "{:?}", s.failures);
+    let lake = Lake::open(&lake_dir).unwrap();
+
+    let sources = SourceIndex::read(&lake).unwrap();
+    let row = &sources.manifest.values().next().unwrap();
+    assert_eq!(row.read_options().archive, raised);
+    let infos = read::sequences(&lake).unwrap();
+    let info: Vec<&read::SequenceInfo> = infos.iter().collect();
+    let loaded = takes::load_file(&info, &sources).unwrap_or_else(|p| panic!("{p:?}"));
+    assert_eq!(loaded.len(), 1);
+    assert_eq!(loaded[0].1.take.motion.frame_count(), 6000);
+
+    let unrecorded = SourceIndex { manifest: BTreeMap::new(), ..sources };
+    let refused = takes::load_file(&info, &unrecorded).unwrap_err();
+    assert!(refused.message.contains("max_ratio"), "{refused:?}");
+}

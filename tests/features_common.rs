@@ -10,16 +10,11 @@ use motionlake::decode::{self, DecodeOptions, Format};
 use motionlake::limits::Limits;
 use motionlake::motion::Take;
 
-/// `../shared/corpus/<rel>` from the crate root, or `None` (with a message) when absent.
-pub fn corpus(rel: &str) -> Option<PathBuf> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus").join(rel);
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!("skipping: {} is not there", p.display());
-        None
-    }
-}
+// The helpers every test crate shares; this file is included by the features tests and also
+// builds as a target of its own, so it names the file rather than relying on the includer.
+#[path = "common/mod.rs"]
+pub mod common;
+pub use common::corpus;
 
 /// A file under `tests/fixtures/features/`.
 pub fn fixture(name: &str) -> PathBuf {

@@ -423,12 +423,7 @@ fn bicubic_matches_an_independent_resampler() {
 fn bicubic_matches_pillow_inside_the_edges() {
     // Pillow renormalises the taps at the borders instead of replicating rows, so only rows whose
     // four taps are all inside the source are compared (all but the first and last 7 of 224).
-    let python = std::env::var("PYTHON").unwrap_or_else(|_| "python3".into());
-    let has_pil = std::process::Command::new(&python).args(["-c", "import PIL.Image"]).output().is_ok_and(|o| o.status.success());
-    if !has_pil {
-        eprintln!("skipping: {python} with Pillow is not available");
-        return;
-    }
+    let Some(python) = common::python_with(&["PIL.Image"]) else { return };
     let (w, h) = (5usize, 224usize);
     let src: Vec<u8> = noise(42, 19 * w * 3).iter().map(|v| v.round() as u8).collect(); // row-major 19 × w
     let dir = tempfile::tempdir().unwrap();

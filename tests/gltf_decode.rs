@@ -2,6 +2,8 @@
 //! small synthetic files built here, with expected values worked out by hand or by an independent
 //! matrix product over the node hierarchy.
 
+mod common;
+
 use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
@@ -21,7 +23,7 @@ fn corpus_dir() -> Option<PathBuf> {
     if dir.is_dir() {
         Some(dir)
     } else {
-        eprintln!("skipping corpus test: {} is absent", dir.display());
+        common::skip(&format!("{} is absent", dir.display()));
         None
     }
 }
@@ -1087,7 +1089,7 @@ fn absurd_declared_sizes() {
     // Configured limits.
     let text = serde_json::to_vec(&minimal_file()).unwrap();
     let path = Path::new("m.gltf");
-    let tight = |limits: Limits| DecodeOptions { gltf_fps: 30.0, limits };
+    let tight = |limits: Limits| DecodeOptions { gltf_fps: 30.0, limits, strict: false };
     let d = Limits::default();
     expect_err(decode(&text, path, &tight(Limits { max_joints: 1, ..d })), ErrorKind::Limit);
     expect_err(decode(&text, path, &tight(Limits { max_values: 4, ..d })), ErrorKind::Limit);

@@ -390,3 +390,35 @@ fn dataset_ranges_from_one_lake_scale_another() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("frame"));
 }
+
+/// A BVH that declares one frame more than it holds is a take of its whole frames with a warning;
+/// `--strict` refuses it (an error row, exit 1). The lake keeps what was there either way.
+#[test]
+fn a_file_one_frame_short_is_kept_with_a_warning_and_strict_refuses_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let root = tmp.path().join("in");
+    fs::create_dir_all(&root).unwrap();
+    let text = fs::read_to_string(common::sample_data().join("games105/walk_forward.bvh")).unwrap();
+    let line = text.lines().find(|l| l.trim_start().starts_with("Frames:")).unwrap();
+    let n: usize = line.trim_start()["Frames:".len()..].trim().parse().unwrap();
+    fs::write(root.join("short.bvh"), text.replacen(line, &format!("Frames: {}", n + 1), 1)).unwrap();
+    let lake_dir = tmp.path().join("lake");
+
+    let lenient = bin().args(["index", "--quiet", "--lake"]).arg(&lake_dir).arg(&root).output().unwrap();
+    assert_eq!(lenient.status.code(), Some(0), "{}", String::from_utf8_lossy(&lenient.stderr));
+    let seqs = Lake::open(&lake_dir).unwrap().read_table("sequences").unwrap();
+    assert_eq!(strings(&seqs, "status"), vec![Some("ok".to_string())]);
+    let frames = seqs[0].column_by_name("frame_count").unwrap().as_any().downcast_ref::<Int64Array>().unwrap().value(0);
+    assert_eq!(frames as usize, n);
+    let warnings = seqs[0].column_by_name("warnings").unwrap().as_any().downcast_ref::<ListArray>().unwrap().value(0);
+    let warnings = warnings.as_any().downcast_ref::<arrow_array::StringArray>().unwrap();
+    assert_eq!(warnings.len(), 1);
+    assert!(warnings.value(0).contains(&format!("declares {} frames", n + 1)) && warnings.value(0).contains(&format!("kept the {n} whole frames")), "{}", warnings.value(0));
+
+    let strict = bin().args(["index", "--quiet", "--strict", "--lake"]).arg(&lake_dir).arg(&root).output().unwrap();
+    assert_eq!(strict.status.code(), Some(1), "{}", String::from_utf8_lossy(&strict.stderr));
+    let seqs = Lake::open(&lake_dir).unwrap().read_table("sequences").unwrap();
+    assert_eq!(strings(&seqs, "status"), vec![Some("error".to_string())]);
+    let e = strings(&seqs, "error")[0].clone().unwrap();
+    assert!(e.contains("fewer values than declared"), "{e}");
+}

@@ -80,6 +80,73 @@ fn assert_tiled(name: &str, l: &AutoLabels) {
     }
 }
 
+/// The moving intervals (maximal runs of frames that are not standing) as `(start, end)`.
+fn moving(l: &AutoLabels) -> Vec<(usize, usize)> {
+    let st = &l.analysis.standing;
+    let mut out = Vec::new();
+    let mut t = 0;
+    while t < st.len() {
+        if st[t] {
+            t += 1;
+            continue;
+        }
+        let start = t;
+        while t < st.len() && !st[t] {
+            t += 1;
+        }
+        out.push((start, t));
+    }
+    out
+}
+
+/// Step 5 of the definition (module doc of `labels/contact.rs`), checked from the contact
+/// analysis alone, so the numbers follow from the contacts rather than from a snapshot:
+/// - every landing inside a moving interval ends exactly one step, of a foot that lands there,
+///   and every landed step ends at such a landing;
+/// - a begin step follows standing and starts at its foot's lift-off (or where standing ends);
+///   an end step is the last step before standing; a plain step neither;
+/// - steps of one moving interval tile it from one landing to the next.
+fn assert_follows_the_definition(name: &str, l: &AutoLabels) {
+    let a = &l.analysis;
+    let n = a.frames();
+    let landings: [Vec<usize>; 2] = [a.landings(0), a.landings(1)];
+    let lifts: [Vec<usize>; 2] = [a.lift_offs(0), a.lift_offs(1)];
+    for (start, end) in moving(l) {
+        let in_interval = |f: usize| f > start && f <= end;
+        let mut landing_frames: Vec<usize> = landings.iter().flatten().copied().filter(|&f| in_interval(f)).collect();
+        landing_frames.sort();
+        landing_frames.dedup();
+        let steps: Vec<_> = l.steps.iter().filter(|s| s.start >= start && s.start < end).collect();
+        let landed: Vec<usize> = steps.iter().filter(|s| s.landed).map(|s| s.end).collect();
+        assert_eq!(landed, landing_frames, "{name}: the landings in [{start}, {end}) and the landed steps' ends");
+        for s in &steps {
+            if s.landed {
+                assert!(landings[s.side].contains(&s.end), "{name}: {s:?} ends where its foot does not land");
+            } else {
+                assert_eq!(s.end, n, "{name}: only the take's end cuts a step: {s:?}");
+            }
+        }
+        for (i, s) in steps.iter().enumerate() {
+            let after_standing = start > 0;
+            let before_standing = end < n;
+            let want = if i == 0 && after_standing {
+                StepKind::Begin
+            } else if i + 1 == steps.len() && before_standing && s.landed {
+                StepKind::End
+            } else {
+                StepKind::Plain
+            };
+            assert_eq!(s.kind, want, "{name}: step {i} of {} in [{start}, {end}): {s:?}", steps.len());
+            if s.kind == StepKind::Begin {
+                assert!(s.start == start || lifts[s.side].contains(&s.start), "{name}: a begin step starts at a lift-off: {s:?}");
+            }
+            if i > 0 {
+                assert_eq!(s.start, steps[i - 1].end, "{name}: steps tile from landing to landing");
+            }
+        }
+    }
+}
+
 #[test]
 fn every_take_gets_valid_non_overlapping_segments() {
     let Some(c) = corpus() else { return };
@@ -89,6 +156,7 @@ fn every_take_gets_valid_non_overlapping_segments() {
         assert!(l.segments.iter().all(|s| PRIMITIVES.contains(&s.primitive.as_str())), "{}", info.source_path);
         assert!(l.segments.iter().all(|s| s.primitive != "reach" && s.primitive != "retrieve"));
         assert_tiled(&info.source_path, l);
+        assert_follows_the_definition(&info.source_path, l);
     }
 }
 
@@ -142,7 +210,7 @@ fn cmu_131_start_walk_stop_takes_begin_and_end_with_standing() {
         assert_eq!(n.last(), Some(&"none"), "{name}: ends standing");
         assert!(count(l, "begin_left_step") + count(l, "begin_right_step") >= 1, "{name}: {n:?}");
         assert!(count(l, "end_left_step") + count(l, "end_right_step") >= 1, "{name}: {n:?}");
-        assert!((9..=18).contains(&l.steps.len()), "{name}: {} steps", l.steps.len());
+        assert_follows_the_definition(name, l);
         seen.insert(name, (same_foot_pairs(l), count(l, TURN)));
     }
     // The odd steps of the Michael-Jackson takes: in 131_01 and 131_03 the right foot steps

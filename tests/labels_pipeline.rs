@@ -171,7 +171,7 @@ fn the_labels_table_round_trips_and_matches_its_schema() {
         assert_eq!(fields, expected, "{}", path.display());
     }
     let before = table::read_rows(&lake, LABELS_TABLE).unwrap();
-    let run = table::new_run_id(&lake);
+    let run = lake.fresh_run_id();
     let rows: Vec<_> = before.iter().cloned().map(|mut r| {
         r.source = "copy".into();
         r.run_id = run.clone();
@@ -306,4 +306,28 @@ fn eval_cli_prints_markdown_json_and_a_confusion_png() {
     let pic = tmp.path().join("explain.png");
     let text = run(&["labels", "explain", "--sequence", "16_34", "-o", pic.to_str().unwrap()]);
     assert!(text.contains("end_right_step") && pic.exists(), "{text}");
+}
+
+/// A hostile annotation file (a 20 MB `sequence_id`) and a label map with a 200 KB line get their
+/// values cut short in what is printed back: the message names the length, not the bytes.
+#[test]
+fn echoed_input_is_cut_short() {
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lake) = lake(&tmp.path().join("lake")) else { return };
+    let huge = "q".repeat(20 << 20);
+    let csv = tmp.path().join("huge.csv");
+    std::fs::write(&csv, format!("sequence_id,primitive,start_frame,end_frame\n{huge},left_step,0,5\n")).unwrap();
+    let out = bin().args(["labels", "import"]).arg(&csv).arg("--lake").arg(lake.root()).output().unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.len() < 1_000, "{} bytes on stderr", stderr.len());
+    assert!(stderr.contains(&format!("no take in the lake has sequence_id '{}… (20971520 characters)'", "q".repeat(80))), "{stderr}");
+
+    let map = tmp.path().join("map.toml");
+    std::fs::write(&map, format!("name = \"x\"\nclasses = [\"{}]\n", "c".repeat(200_000))).unwrap();
+    let out = bin().args(["labels", "import"]).arg(fixture("walks.csv")).arg("--label-map").arg(&map).arg("--lake").arg(lake.root()).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.len() < 2_000, "{} bytes on stderr", stderr.len());
+    assert!(stderr.contains("characters)") && stderr.contains("line 2"), "{stderr}");
 }

@@ -18,9 +18,10 @@ use std::time::Instant;
 use indicatif::ProgressBar;
 use motionlake::features::MotionImage;
 use motionlake::index::{self, IndexOptions};
-use motionlake::labels::noise::SplitMix64;
+use motionlake::random::SplitMix64;
 use motionlake::lake::{read, Lake};
-use motionlake::model::dtfcn::{image_input, IGNORE_TARGET};
+use motionlake::model::dtfcn::image_input;
+use motionlake::model::ops::IGNORE_TARGET;
 use motionlake::model::onnx;
 use motionlake::model::runtime::SegmentModel;
 use motionlake::model::train::{self, Example, TrainOptions};
@@ -68,7 +69,7 @@ fn unit(rng: &mut SplitMix64) -> f64 {
 
 /// Adds `±amplitude` uniform noise to every parameter: biases become non-zero, so every bias
 /// (and the export of each) matters.
-fn jitter<R: motionlake::model::dtfcn::Real>(net: &mut Net<R>, seed: u64, amplitude: f64) {
+fn jitter<R: motionlake::model::ops::Real>(net: &mut Net<R>, seed: u64, amplitude: f64) {
     let mut rng = SplitMix64::new(seed);
     for s in net.parameters_mut() {
         for p in s.iter_mut() {
@@ -500,14 +501,7 @@ fn ffn_balance_masks_all_but_s_min_frames_per_class() {
 /// it, and it declares only the default opset.
 #[test]
 fn onnx_checker_accepts_every_architecture() {
-    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
-        eprintln!("SKIP: MOTIONLAKE_PYTHON is not set (make test sets it to the setup venv, which has onnx)");
-        return;
-    };
-    if !std::process::Command::new(&python).args(["-c", "import onnx"]).output().is_ok_and(|o| o.status.success()) {
-        eprintln!("SKIP: {python} has no onnx module (make setup installs it)");
-        return;
-    }
+    let Some(python) = common::python_with(&["onnx"]) else { return };
     let tmp = tempfile::tempdir().unwrap();
     let script = r#"
 import sys, onnx

@@ -258,15 +258,7 @@ fn export_fills_and_records_the_card() {
 
 #[test]
 fn onnx_checker_accepts_the_export() {
-    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
-        eprintln!("SKIP: MOTIONLAKE_PYTHON is not set (make test sets it to the setup venv, which has onnx)");
-        return;
-    };
-    let has_onnx = Command::new(&python).args(["-c", "import onnx"]).output().is_ok_and(|o| o.status.success());
-    if !has_onnx {
-        eprintln!("SKIP: {python} has no onnx module (make setup installs it)");
-        return;
-    }
+    let Some(python) = common::python_with(&["onnx"]) else { return };
     let tmp = tempfile::tempdir().unwrap();
     let (_, card, path) = export_random(tmp.path(), 3, 3);
     let script = r#"

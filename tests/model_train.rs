@@ -10,11 +10,12 @@ use std::path::Path;
 use indicatif::ProgressBar;
 use motionlake::index::{self, IndexOptions};
 use motionlake::labels::contact::{self, ContactParams};
-use motionlake::labels::noise::take_rng;
+use motionlake::random::take_rng;
 use motionlake::labels::table::SourceRef;
 use motionlake::labels::vocab::LabelMap;
 use motionlake::lake::Lake;
-use motionlake::model::dtfcn::{Architecture, Network, IGNORE_TARGET};
+use motionlake::model::dtfcn::{Architecture, Network};
+use motionlake::model::ops::IGNORE_TARGET;
 use motionlake::model::train::{self, Example, Holdout, TrainOptions};
 
 /// A lake of the CMU and GAMES-105 takes with contact auto-labels.
@@ -60,10 +61,7 @@ fn relative(analytic: f64, numeric: f64) -> f64 {
 #[test]
 fn gradient_matches_finite_differences_on_the_exact_stack() {
     let tmp = tempfile::tempdir().unwrap();
-    let Some(lake) = labelled_lake(&tmp.path().join("lake")) else {
-        eprintln!("skipped: shared corpus not found");
-        return;
-    };
+    let Some(lake) = labelled_lake(&tmp.path().join("lake")) else { return };
     let options = TrainOptions::default();
     // One training batch of real takes, cropped to 180..330 frames: longer than the 163 frames
     // the d = 81 taps need to touch, short enough for f64.

@@ -165,10 +165,7 @@ fn every_table_has_the_same_row_count_in_motionlake_duckdb_and_pyarrow() {
         assert_eq!(int(&rows[0], "n"), n, "{t}: motionlake query and the lake reader disagree");
         ours.insert(t.clone(), n);
     }
-    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
-        eprintln!("SKIP (DuckDB/pyarrow part): MOTIONLAKE_PYTHON is not set (make test sets it)");
-        return;
-    };
+    let Some(python) = common::python_with(&["duckdb", "pyarrow"]) else { return };
     let script = r#"
 import sys, glob, duckdb, pyarrow.parquet as pq, pyarrow.dataset as ds
 lake = sys.argv[1]

@@ -63,10 +63,7 @@ fn strings(lake: &Lake, table: &str, column: &str) -> Vec<String> {
 fn segments_tile_every_take_and_reruns_never_duplicate() {
     let tmp = tempfile::tempdir().unwrap();
     let Some(lib) = ort_lib() else { return };
-    let Some((lake, model_path)) = setup(tmp.path(), 5, 1) else {
-        eprintln!("SKIP: shared corpus not found");
-        return;
-    };
+    let Some((lake, model_path)) = setup(tmp.path(), 5, 1) else { return };
     let model = SegmentModel::load(&model_path, Some(&lib), 1).unwrap();
     let id = model.card().model_id.clone();
     let summary = segment_lake(&lake, &model, &SegmentOptions::default(), &ProgressBar::hidden()).unwrap();

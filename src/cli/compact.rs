@@ -33,7 +33,7 @@ pub struct CompactArgs {
 /// Runs `motionlake compact`.
 pub fn run(args: CompactArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
-    let tables = compact::compact(&lake, &motionlake::labels::table::new_run_id(&lake))?;
+    let tables = compact::compact(&lake, &lake.fresh_run_id())?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&tables)?);
     } else if tables.is_empty() {

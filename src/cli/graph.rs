@@ -8,7 +8,8 @@ use clap::Args;
 use motionlake::exports::graph::GraphOptions;
 use motionlake::exports::node_map::NodeMap;
 use motionlake::exports::{self, ExportOptions, ExportSummary};
-use motionlake::labels::table::{SourceRef, LABELS_TABLE, SEGMENTS_TABLE};
+use motionlake::labels::table::{SourceRef, LABELS_TABLE};
+use motionlake::lake::schema::SEGMENTS_TABLE;
 use motionlake::lake::Lake;
 
 /// Build a motion graph from segmented takes and export it for motion synthesis

@@ -66,7 +66,9 @@ pub struct IndexArgs {
     #[arg(long, value_name = "FPS", default_value_t = 30.0)]
     pub gltf_fps: f64,
 
-    /// Exit with status 1 if any file failed to decode.
+    /// Exit with status 1 if any file failed to decode, and refuse what is otherwise kept with a
+    /// warning: a BVH file that ends inside its last declared frame becomes an error row instead
+    /// of a take of its whole frames. Changing it re-reads every file once.
     #[arg(long)]
     pub strict: bool,
 
@@ -252,7 +254,7 @@ pub fn index_options(args: &IndexArgs) -> anyhow::Result<IndexOptions> {
         max_accessor_count: args.max_accessor_count,
     };
     let features = feature_config(args)?;
-    Ok(IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits }, features,
+    Ok(IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits, strict: args.strict }, features,
         archive: ArchiveLimits {
             max_members: args.max_members,
             max_member_bytes: args.max_member_bytes,

@@ -120,7 +120,7 @@ pub struct ImportArgs {
 /// (from X's lift-off), the last before standing an end step; a step that turns the body 45° or
 /// more while the root moves less than half a leg length is 'turn'; standing (both feet down, root
 /// still, 0.3 s or more) is 'none'. reach/retrieve are not labelled. The full definition is in
-/// the module doc of src/labels/contact.rs and in docs/labels.md.
+/// the module doc of crates/labels/src/labels/contact.rs and in docs/labels.md.
 ///
 /// Takes whose rig cannot be mapped onto the canonical joints are skipped and listed.
 ///
@@ -317,7 +317,7 @@ fn run_import(args: ImportArgs) -> anyhow::Result<ExitCode> {
     let summary = match import::import_files(&lake, &args.files, &map, args.dry_run) {
         Ok(s) => s,
         Err(LabelError::Rejected(message)) => {
-            eprintln!("motionlake: {message}");
+            eprintln!("motionlake: {}", motionlake::limits::clip_lines(&message, 240, 60));
             eprintln!("motionlake: nothing was written");
             return Ok(ExitCode::from(EXIT_BAD_INPUT));
         }

@@ -15,7 +15,7 @@ use motionlake::exports::report::{self, ReportInput, StageRow};
 use motionlake::index;
 use motionlake::labels::contact::{self, ContactParams};
 use motionlake::lake::runs::{self, RunRow};
-use motionlake::lake::Lake;
+use motionlake::lake::{clock, Lake};
 use motionlake::archive::ArchiveLimits;
 use motionlake::limits::Limits;
 use motionlake::segments::SegmentOptions;
@@ -292,9 +292,9 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     }
     let (started, clock) = (SystemTime::now(), Instant::now());
     let mut row = RunRow {
-        run_id: index::new_run_id(),
+        run_id: clock::new_run_id(),
         pipeline: args.pipeline.display().to_string(),
-        started_at: index::utc_timestamp(started),
+        started_at: clock::utc_timestamp(started),
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
         ..RunRow::default()
     };
@@ -302,7 +302,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let result = run_stages(&args, &p, &mut row, &mut log);
     let mut stages = log.names.clone();
     row.seconds = clock.elapsed().as_secs_f64();
-    row.ended_at = index::utc_timestamp(SystemTime::now());
+    row.ended_at = clock::utc_timestamp(SystemTime::now());
     row.status = match &result {
         Ok(code) if *code == ExitCode::SUCCESS => "ok".into(),
         Ok(_) => "bad_input".into(),

@@ -5,15 +5,42 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, ArrayRef, BinaryArray, BooleanArray, Float32Array, Float64Array, Int32Array, Int64Array, ListArray, RecordBatch, StringArray};
 
-/// The shared corpus, or None (with a message) where this checkout has none.
+/// Says why part of a test cannot run. Under `make test` (`MOTIONLAKE_REQUIRE_ALL=1`) that is a
+/// failure: missing data or a missing tool must not pass for green. A developer running a subset
+/// without the variable sees SKIP and the test goes on to its next part.
+pub fn skip(why: &str) {
+    if std::env::var_os("MOTIONLAKE_REQUIRE_ALL").is_some_and(|v| v == "1") {
+        panic!("{why}; make test requires it (without MOTIONLAKE_REQUIRE_ALL=1 this part is skipped)");
+    }
+    eprintln!("SKIP: {why}");
+}
+
+/// The shared corpus, or None (after [`skip`]) where this checkout has none.
 pub fn corpus(sub: &str) -> Option<PathBuf> {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus").join(sub);
     if p.exists() {
         Some(p)
     } else {
-        eprintln!("SKIP: {} is absent", p.display());
+        skip(&format!("{} is absent", p.display()));
         None
     }
+}
+
+/// `MOTIONLAKE_PYTHON` when it can import every one of `modules`, else None (after [`skip`]).
+/// `make test` sets it to the setup venv, which has them all.
+pub fn python_with(modules: &[&str]) -> Option<String> {
+    let Ok(python) = std::env::var("MOTIONLAKE_PYTHON") else {
+        skip(&format!("MOTIONLAKE_PYTHON is not set (make test sets it to the setup venv, which has {})", modules.join(", ")));
+        return None;
+    };
+    for m in modules {
+        let ok = std::process::Command::new(&python).args(["-c", &format!("import {m}")]).output().is_ok_and(|o| o.status.success());
+        if !ok {
+            skip(&format!("{python} has no {m} module (make setup installs it)"));
+            return None;
+        }
+    }
+    Some(python)
 }
 
 /// The project's sample data.

@@ -1,0 +1,263 @@
+//! The commit step: staged shards become one published snapshot.
+//!
+//! Under the lake's lock, each table is carried into a new snapshot without the rows of the
+//! retracted source files (copy-on-write per part file), the shards' part files are linked in,
+//! skeletons are deduplicated and pruned to those still used, and the manifest is rewritten.
+//! One rename publishes it all; the shard directories are removed only after that, so a commit
+//! killed half way can simply be run again.
+//!
+//! Commits of runs that staged at the same time do not need each other's plans: everything is
+//! keyed by source path. A commit retracts the rows of every file it read or found deleted,
+//! whoever wrote them, so the last commit of a file wins and no file's rows are ever doubled;
+//! files it did not read keep whatever the lake has when it commits.
+
+use std::collections::{HashMap, HashSet};
+use std::path::{Path, PathBuf};
+
+use arrow_array::{Array, BooleanArray, StringArray};
+
+use super::{sequence_id, staging, IndexError, IndexSummary, ShardPlan, TABLES};
+use crate::lake::clock::new_run_id;
+use crate::lake::manifest::{self, ManifestRow, MANIFEST};
+use crate::lake::retract::carry_without;
+use crate::lake::{file_batches, read, Lake, LakeError, TableSchema, WriteLock, META_DIR};
+
+/// The plan file a stage writes last; a shard directory without it is incomplete.
+pub(crate) const PLAN_FILE: &str = "shard.json";
+
+/// A staged shard found on disk.
+struct Staged {
+    dir: PathBuf,
+    plan: ShardPlan,
+}
+
+fn io<'a>(op: &'static str, path: &'a Path) -> impl FnOnce(std::io::Error) -> IndexError + 'a {
+    move |source| IndexError::Lake(LakeError::Io { op, path: path.to_path_buf(), source })
+}
+
+/// Every staged shard, checked to form one complete set.
+fn staged_shards(lake: &Lake) -> Result<Vec<Staged>, IndexError> {
+    let root = lake.root().join(META_DIR).join("shards");
+    let mut found = Vec::new();
+    let mut incomplete = Vec::new();
+    if root.exists() {
+        for entry in std::fs::read_dir(&root).map_err(io("listing", &root))?.flatten() {
+            let dir = entry.path();
+            let plan_path = dir.join(PLAN_FILE);
+            match std::fs::read(&plan_path) {
+                Ok(bytes) => {
+                    let plan: ShardPlan = serde_json::from_slice(&bytes)
+                        .map_err(|e| IndexError::Shards(format!("{}: not a shard plan ({e}); remove the directory and stage that shard again", plan_path.display())))?;
+                    found.push(Staged { dir, plan });
+                }
+                Err(_) => incomplete.push(entry.file_name().to_string_lossy().into_owned()),
+            }
+        }
+    }
+    found.sort_by_key(|s| s.plan.index);
+    let Some(first) = found.first() else {
+        let hint = if incomplete.is_empty() { String::new() } else { format!(" ({} still staging or killed: {})", incomplete.len(), incomplete.join(", ")) };
+        return Err(IndexError::Shards(format!("no staged shards in {}{hint}; run `motionlake index --shard K/N` first", root.display())));
+    };
+    let n = first.plan.count;
+    if let Some(other) = found.iter().find(|s| s.plan.count != n) {
+        return Err(IndexError::Shards(format!(
+            "staged shards disagree on N ({} and {}); remove {} and stage one set",
+            first.plan.shard,
+            other.plan.shard,
+            root.display()
+        )));
+    }
+    let have: HashSet<u32> = found.iter().map(|s| s.plan.index).collect();
+    let missing: Vec<String> = (1..=n).filter(|k| !have.contains(k)).map(|k| format!("{k}/{n}")).collect();
+    if !missing.is_empty() {
+        return Err(IndexError::Shards(format!("shards {} of {n} are not staged yet; commit when all are", missing.join(", "))));
+    }
+    if let Some(other) = found.iter().find(|s| s.plan.roots != first.plan.roots) {
+        return Err(IndexError::Shards(format!("shards {} and {} crawled different roots", first.plan.shard, other.plan.shard)));
+    }
+    Ok(found)
+}
+
+/// Commits every staged shard into one published snapshot and returns the combined summary.
+pub fn commit(lake_dir: &Path) -> Result<IndexSummary, IndexError> {
+    let lake = Lake::open(lake_dir)?;
+    let lock = lake.lock()?;
+    let shards = staged_shards(&lake)?;
+    commit_staged(&lake, lock, shards)
+}
+
+/// Commits the one run staged in `dir` (a whole run's private staging).
+pub(crate) fn commit_dir(lake: &Lake, dir: &Path) -> Result<IndexSummary, IndexError> {
+    let plan_path = dir.join(PLAN_FILE);
+    let bytes = std::fs::read(&plan_path).map_err(io("reading", &plan_path))?;
+    let plan: ShardPlan = serde_json::from_slice(&bytes).map_err(|e| IndexError::Shards(format!("{}: not a shard plan ({e})", plan_path.display())))?;
+    let lock = lake.lock()?;
+    commit_staged(lake, lock, vec![Staged { dir: dir.to_path_buf(), plan }])
+}
+
+fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<IndexSummary, IndexError> {
+    let started = std::time::Instant::now();
+    let lake = lake.live();
+    let run_id = if shards.len() == 1 { shards[0].plan.summary.run_id.clone() } else { new_run_id() };
+    // Every published table keyed by take loses the retracted takes' rows.
+    let mut tables: Vec<String> = TABLES.iter().map(|t| t.to_string()).collect();
+    tables.push(MANIFEST.to_string());
+    for table in lake.published_tables()? {
+        if tables.contains(&table) {
+            continue;
+        }
+        if TableSchema::load(&table).is_ok_and(|s| s.columns.iter().any(|c| c.name == "sequence_id")) {
+            tables.push(table);
+        }
+    }
+    let names: Vec<&str> = tables.iter().map(String::as_str).collect();
+    let snapshot = lake.begin_snapshot_locked(lock, &run_id, &names)?;
+    // `retract` names every file read here, new ones included, not only those the plan knew:
+    // another run that committed the same file since these shards were planned loses its copy
+    // of the file's rows to this one, so each file's rows are there once. (Touched files, whose
+    // rows stay, are not in it.)
+    let retract_paths: HashSet<&str> = shards.iter().flat_map(|s| s.plan.retract.iter().map(String::as_str)).collect();
+    let old_sequences = read::sequences(&lake)?;
+    let mut retract_ids: HashSet<String> =
+        old_sequences.iter().filter(|s| retract_paths.contains(s.source_path.as_str())).map(|s| s.sequence_id.clone()).collect();
+    // Error rows of unreadable entries have no clip; their ids follow from the path alone.
+    retract_ids.extend(retract_paths.iter().map(|p| sequence_id(p, "")));
+
+    for table in &tables {
+        if table == "skeletons" || table == MANIFEST {
+            continue;
+        }
+        let schema = TableSchema::load(table)?;
+        let mut writer = snapshot.writer(&schema, "kept");
+        carry_without(&snapshot, table, &lake.table_files(table)?, "sequence_id", &retract_ids, &mut writer)?;
+        writer.finish()?;
+        if TABLES.contains(&table.as_str()) {
+            for shard in &shards {
+                snapshot.carry_over(table, &parquet_files(&shard.dir.join(table))?)?;
+            }
+        }
+    }
+
+    // Skeletons: the ones still used, each once (shards may have met the same rig).
+    let mut used: HashSet<String> = old_sequences
+        .iter()
+        .filter(|s| !retract_ids.contains(&s.sequence_id) && !s.skeleton_id.is_empty())
+        .map(|s| s.skeleton_id.clone())
+        .collect();
+    for shard in &shards {
+        for path in parquet_files(&shard.dir.join("sequences"))? {
+            for batch in file_batches(&path)? {
+                let batch = batch?;
+                let ids = string_column(&batch, "sequences", "skeleton_id")?;
+                used.extend((0..ids.len()).filter(|&i| ids.is_valid(i)).map(|i| ids.value(i).to_string()));
+            }
+        }
+    }
+    let skeletons = TableSchema::load("skeletons")?;
+    let mut writer = snapshot.writer(&skeletons, "kept");
+    let mut sources = lake.table_files("skeletons")?;
+    for shard in &shards {
+        sources.extend(parquet_files(&shard.dir.join("skeletons"))?);
+    }
+    let mut owner: HashMap<String, usize> = HashMap::new();
+    for (n, path) in sources.iter().enumerate() {
+        for batch in file_batches(path)? {
+            let batch = batch?;
+            let ids = string_column(&batch, "skeletons", "skeleton_id")?;
+            let mask: BooleanArray = (0..ids.len())
+                .map(|i| {
+                    let id = ids.value(i);
+                    Some(used.contains(id) && *owner.entry(id.to_string()).or_insert(n) == n)
+                })
+                .collect();
+            let kept = arrow_select::filter::filter_record_batch(&batch, &mask)
+                .map_err(|e| LakeError::Corrupt { table: "skeletons".into(), message: e.to_string() })?;
+            writer.write(&kept)?;
+        }
+    }
+    writer.finish()?;
+
+    // Manifest: old rows of untouched files, plus every row the shards made.
+    let mut rows: std::collections::BTreeMap<String, ManifestRow> = manifest::read(&lake)?;
+    for shard in &shards {
+        for path in &shard.plan.deleted {
+            rows.remove(path);
+        }
+        for row in &shard.plan.manifest {
+            rows.insert(row.source_path.clone(), row.clone());
+        }
+    }
+    let schema = TableSchema::load(MANIFEST)?;
+    let rows: Vec<ManifestRow> = rows.into_values().collect();
+    let batch = manifest::batch(&schema.arrow(), &rows).map_err(|_| LakeError::SchemaMismatch { table: MANIFEST.into() })?;
+    let mut writer = snapshot.writer(&schema, "0");
+    writer.write(&batch)?;
+    writer.finish()?;
+    snapshot.publish()?;
+    for shard in &shards {
+        std::fs::remove_dir_all(&shard.dir).map_err(io("removing", &shard.dir))?;
+        staging::remove_owner(&shard.dir)?;
+    }
+
+    let mut summary = shards[0].plan.summary.clone();
+    for shard in &shards[1..] {
+        summary.absorb(&shard.plan.summary);
+    }
+    summary.run_id = run_id;
+    summary.shard = if shards.len() == 1 { shards[0].plan.shard.clone() } else { format!("{} shards", shards.len()) };
+    summary.skeletons = read::skeleton_ids(&lake)?.len() as u64;
+    summary.seconds = shards.iter().map(|s| s.plan.summary.seconds).fold(0.0, f64::max) + started.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+fn string_column<'a>(batch: &'a arrow_array::RecordBatch, table: &str, name: &str) -> Result<&'a StringArray, LakeError> {
+    batch
+        .column_by_name(name)
+        .and_then(|c| c.as_any().downcast_ref::<StringArray>())
+        .ok_or_else(|| LakeError::Corrupt { table: table.into(), message: format!("no utf8 column '{name}'") })
+}
+
+fn parquet_files(dir: &Path) -> Result<Vec<PathBuf>, IndexError> {
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(io("listing", dir))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|e| e == "parquet"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+impl IndexSummary {
+    /// True when a file under the roots is an error row: read this run, or unchanged since it failed.
+    pub fn any_failed(&self) -> bool {
+        self.files_failed > 0 || !self.known_failures.is_empty()
+    }
+
+    /// Adds another shard's counts to this summary.
+    pub fn absorb(&mut self, other: &IndexSummary) {
+        self.files += other.files;
+        self.files_unchanged += other.files_unchanged;
+        self.files_touched += other.files_touched;
+        self.files_deleted += other.files_deleted;
+        self.known_failures.extend(other.known_failures.iter().cloned());
+        self.known_failures.sort();
+        self.files_ok += other.files_ok;
+        self.files_failed += other.files_failed;
+        self.takes += other.takes;
+        self.frames += other.frames;
+        self.takes_mapped += other.takes_mapped;
+        self.takes_unmapped += other.takes_unmapped;
+        self.bytes += other.bytes;
+        for (kind, n) in &other.errors_by_kind {
+            *self.errors_by_kind.entry(kind.clone()).or_insert(0) += n;
+        }
+        self.failures.extend(other.failures.iter().cloned());
+        self.failures.sort();
+        self.jobs = self.jobs.max(other.jobs);
+    }
+}
