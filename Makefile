@@ -85,7 +85,7 @@ run: setup build
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
 test: setup browser
-	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace --no-fail-fast
 
 bench: setup build
 	$(CARGO) bench --locked --bench ingest

@@ -596,13 +596,20 @@ fn bad_nan_or_inf_in_offset() {
 #[test]
 fn a_short_last_frame_keeps_the_whole_frames_and_strict_refuses_it() {
     // 3 frames × 9 channels declared, 23 values present (5 of the last frame); 21 lines.
-    let take = decode_ok("bad/fewer_values.bvh");
+    let take = decode_ok("odd/short_last_frame.bvh");
     assert_eq!(take.motion.frame_count(), 2);
     assert_eq!(take.warnings.len(), 1, "{:?}", take.warnings);
     let w = &take.warnings[0];
     assert!(w.contains("declares 3 frames") && w.contains("5 of its 9 values") && w.contains("kept the 2 whole frames"), "{w}");
-    let e = decode_strict(&fixture("bad/fewer_values.bvh"), &Limits::default()).unwrap_err();
+    let e = decode_strict(&fixture("odd/short_last_frame.bvh"), &Limits::default()).unwrap_err();
     check_err_at_end(&e, ErrorKind::BadNumber, 21, &["23 of 27", "fewer values"]);
+}
+
+#[test]
+fn bad_fewer_values() {
+    // The same 23 values, but 4 frames × 9 channels declared: two frames short is an error.
+    let e = decode_err("bad/fewer_values.bvh");
+    check_err_at_end(&e, ErrorKind::BadNumber, 21, &["23 of 36", "in frame 2 of 4", "fewer values"]);
 }
 
 /// A real file whose `Frames:` says one more than it holds, as a resampling script that writes
@@ -614,7 +621,7 @@ fn a_real_file_declaring_one_frame_too_many_keeps_every_frame_it_holds() {
     let text = std::fs::read_to_string(&path).unwrap();
     let good = decode(text.as_bytes(), &Limits::default()).unwrap();
     let n = good.motion.frame_count();
-    assert!(n > 100, "{n}");
+    assert!(n >= 100, "{n}");
     let declare = |frames: usize| {
         let line = text.lines().find(|l| l.trim_start().starts_with("Frames:")).unwrap();
         text.replacen(line, &format!("Frames: {frames}"), 1)

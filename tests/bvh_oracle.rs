@@ -524,6 +524,7 @@ const ODD_BEYOND_BVH_ANIM: &[(&str, &str)] = &[
     ("multiple_roots.bvh", "stops after the first ROOT, then wants MOTION"),
     ("name_with_space.bvh", "keeps only the first word of a name"),
     ("root_without_children.bvh", "overwrites the root's OFFSET with its End Site's"),
+    ("short_last_frame.bvh", "is not asked: keeping the whole frames of a file cut inside its last one is our reading (checked in bvh_decode.rs)"),
     ("tabs_crlf_bom.bvh", "panics on a UTF-8 BOM ('Unexpected root')"),
     ("trailing_values.bvh", "rejects values after the last frame"),
 ];

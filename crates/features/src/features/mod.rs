@@ -27,8 +27,8 @@
 //! # Example
 //!
 //! ```no_run
-//! use motionlake::features::{self, FeatureOptions, Scaling};
-//! # fn demo(take: &motionlake::motion::Take) -> Result<(), Box<dyn std::error::Error>> {
+//! use motionlake_features::features::{self, FeatureOptions, Scaling};
+//! # fn demo(take: &motionlake_decode::motion::Take) -> Result<(), Box<dyn std::error::Error>> {
 //! let mapping = features::map_take(&take.skeleton, &take.motion, None)?;
 //! let positions = features::canonical_positions(&take.skeleton, &take.motion, &mapping, &FeatureOptions::default())?;
 //! let resampler = features::Resampler::new(features::DEFAULT_HEIGHT).ok_or("bad height")?;

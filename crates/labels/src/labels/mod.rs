@@ -27,9 +27,9 @@
 //! # Example
 //!
 //! ```no_run
-//! use motionlake::labels::{self, contact, table::SourceRef, vocab::LabelMap};
+//! use motionlake_labels::labels::{self, contact, table::SourceRef, vocab::LabelMap};
 //! # fn demo() -> Result<(), Box<dyn std::error::Error>> {
-//! let lake = motionlake::lake::Lake::open(std::path::Path::new("lake"))?;
+//! let lake = motionlake_lake::lake::Lake::open(std::path::Path::new("lake"))?;
 //! let summary = contact::label_lake(&lake, &contact::ContactParams::default(), None)?;
 //! println!("{} takes labelled", summary.takes.len());
 //! let map = LabelMap::builtin("walk-3")?;

@@ -28,8 +28,8 @@
 //!
 //! # Example
 //! ```no_run
-//! use motionlake::model::{onnx, Architecture, DtFcn};
-//! # fn card() -> motionlake::model::ModelCard { unimplemented!() }
+//! use motionlake_model::model::{onnx, Architecture, DtFcn};
+//! # fn card() -> motionlake_model::model::ModelCard { unimplemented!() }
 //! let net = DtFcn::new(Architecture::thesis(3, 10), 7).unwrap();
 //! let bytes = onnx::export(&net.into(), &card()).unwrap();
 //! std::fs::write("model.onnx", bytes).unwrap();

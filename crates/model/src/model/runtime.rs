@@ -20,8 +20,8 @@
 //!
 //! # Example
 //! ```no_run
-//! use motionlake::model::runtime::SegmentModel;
-//! # fn image() -> motionlake::features::MotionImage { unimplemented!() }
+//! use motionlake_model::model::runtime::SegmentModel;
+//! # fn image() -> motionlake_features::features::MotionImage { unimplemented!() }
 //! let model = SegmentModel::load("model.onnx".as_ref(), None, 0).unwrap();
 //! let p = model.predict(&image()).unwrap(); // [frames][classes]
 //! println!("{} classes: {:?}", model.card().labels.len(), &p[..model.card().labels.len()]);
