@@ -324,6 +324,11 @@ fn cli_exit_codes_and_json_summary() {
     assert_eq!(json["takes"], 1);
     assert!(json["mb_per_s"].as_f64().unwrap() > 0.0);
 
+    // --strict is a decoder setting (it refuses short files), so its first run reads every file again...
+    let strict = bin().args(["index", "--quiet", "--strict", "--lake"]).arg(&lake).arg(&root).output().unwrap();
+    assert_eq!(strict.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&strict.stdout).contains("1 failed"));
+    // ...and the next finds them unchanged, with the bad one still counting.
     let strict = bin().args(["index", "--quiet", "--strict", "--lake"]).arg(&lake).arg(&root).output().unwrap();
     assert_eq!(strict.status.code(), Some(1));
     let human = String::from_utf8_lossy(&strict.stdout);
