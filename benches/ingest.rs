@@ -23,6 +23,7 @@ use motionlake::crawl::SourceKind;
 use motionlake::decode::{self, bvh, DecodeOptions};
 use motionlake::index::{self, FeatureConfig, IndexOptions};
 use motionlake::kinematics;
+use motionlake_oracle::bvh_anim;
 use motionlake::limits::Limits;
 use rayon::prelude::*;
 

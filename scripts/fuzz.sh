@@ -1,18 +1,26 @@
 #!/usr/bin/env bash
-# Fuzzes motionlake's decoders and archive reader with cargo-fuzz (libFuzzer + AddressSanitizer).
+# Fuzzes motionlake with cargo-fuzz (libFuzzer + AddressSanitizer): the decoders and the archive
+# reader, the annotation importer (label CSV, JSON, Parquet), the node map, joint-map overrides
+# and ranges files; one target per entry point of motionlake::fuzzing.
 #
-#   scripts/fuzz.sh [SECONDS] [TARGET...]     default: 1200 s each, targets bvh gltf archive, in parallel
+#   scripts/fuzz.sh [SECONDS] [TARGET...]     default: 1200 s each, every target, in parallel
+#   MERGE=1 scripts/fuzz.sh ...               then add the inputs that found new coverage to
+#                                              tests/fixtures/fuzz/<target>/ (see below)
 #
-# Seed corpora come from ../shared/corpus (real BVH/glTF files) and the tests' odd and broken
-# files; archive seeds are zip/tar/tar.gz files made from them. Every crash input is copied to
-# tests/fixtures/fuzz/<target>/, which tests/fuzz_regressions.rs replays on every `make test`.
+# libFuzzer reads three folders per target: fuzz/corpus/<target>/ (what it found in earlier runs,
+# plus the big real BVH/glTF files of ../shared/corpus), fuzz/corpus/_seeds/<target>/ (made anew by
+# scripts/fuzz-seeds.sh from the repo's own files), and tests/fixtures/fuzz/<target>/ (the
+# committed corpus, which tests/fuzz_regressions.rs replays on every `make test`). Every crash
+# input is copied to tests/fixtures/fuzz/<target>/. With MERGE=1, a libFuzzer set-cover merge then
+# adds to that folder the inputs of fuzz/corpus/<target>/ (up to 1 KiB each) that reach edges the
+# folder's inputs do not, named by their SHA-1; raise the test's minimum for that target to match.
 # At the end a table gives each target's runs, exec/s, coverage and crashes.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-1200}
 shift || true
 targets=("$@")
-[ ${#targets[@]} -gt 0 ] || targets=(bvh gltf archive)
+[ ${#targets[@]} -gt 0 ] || targets=(bvh gltf archive labels_csv labels_json labels_parquet node_map joint_map ranges pipeline)
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked
 # cargo-fuzz passes nightly-only flags (-Zsanitizer); the stable toolchain accepts them with this.
 export RUSTC_BOOTSTRAP=1
@@ -25,34 +33,10 @@ seed() { # seed TARGET FILE...
   done
   return 0
 }
-seed bvh $(find "$shared" tests/fixtures -iname '*.bvh' 2>/dev/null | sort | head -n 400)
-seed gltf $(find "$shared" tests/fixtures -iname '*.gltf' -o -iname '*.glb' 2>/dev/null | sort)
-mkdir -p fuzz/corpus/archive
-python3 - "$shared" <<'PY'
-import io, os, sys, tarfile, zipfile, gzip
-shared = sys.argv[1]
-files = [os.path.join(shared, "permissive/games105", n) for n in ("idle.bvh", "walkF.bvh")]
-files = [f for f in files if os.path.exists(f)]
-def tar_bytes():
-    b = io.BytesIO()
-    with tarfile.open(fileobj=b, mode="w") as t:
-        for f in files:
-            t.add(f, arcname="takes/" + os.path.basename(f))
-    return b.getvalue()
-inner = io.BytesIO()
-with zipfile.ZipFile(inner, "w", zipfile.ZIP_DEFLATED) as a:
-    a.write(files[0], "nested.bvh")
-z = io.BytesIO()
-with zipfile.ZipFile(z, "w", zipfile.ZIP_DEFLATED) as a:
-    for f in files:
-        a.write(f, "takes/" + os.path.basename(f))
-    a.writestr("inner.zip", inner.getvalue())
-t = tar_bytes()
-# The first byte picks the kind (see motionlake::fuzzing::archive): 0 zip, 1 tar, 2 tar.gz.
-for name, sel, data in (("zip", 0, z.getvalue()), ("tar", 1, t), ("tgz", 2, gzip.compress(t))):
-    with open(f"fuzz/corpus/archive/seed-{name}", "wb") as out:
-        out.write(bytes([sel]) + data)
-PY
+seed bvh $(find "$shared" -iname '*.bvh' 2>/dev/null | sort | head -n 400)
+seed gltf $(find "$shared" -iname '*.gltf' -o -iname '*.glb' 2>/dev/null | sort)
+# Seeds of every target, from the repo's files and fixed mutations of them.
+scripts/fuzz-seeds.sh fuzz/corpus/_seeds >/dev/null
 mkdir -p fuzz/logs
 pids=()
 for t in "${targets[@]}"; do
@@ -61,13 +45,27 @@ for t in "${targets[@]}"; do
 done
 for t in "${targets[@]}"; do
   # -fork style is avoided so one crash stops that target with its input saved.
-  cargo fuzz run --fuzz-dir fuzz "$t" "fuzz/corpus/$t" -- \
+  mkdir -p "fuzz/corpus/$t"
+  cargo fuzz run --fuzz-dir fuzz "$t" "fuzz/corpus/$t" "fuzz/corpus/_seeds/$t" "tests/fixtures/fuzz/$t" -- \
     -max_total_time="$secs" -rss_limit_mb=2048 -max_len=1048576 -timeout=10 -print_final_stats=1 \
     -artifact_prefix="fuzz/artifacts/$t/" >"fuzz/logs/$t.log" 2>&1 &
   pids+=($!)
 done
 status=0
 for p in "${pids[@]}"; do wait "$p" || status=1; done
+if [ "${MERGE:-0}" = 1 ]; then
+  for t in "${targets[@]}"; do
+    # Candidates: what libFuzzer kept, up to 1 KiB each (the folder is replayed by every
+    # `make test` and stays small); edges only, so inputs that merely hit an edge more often or
+    # compare other bytes are not added.
+    small=fuzz/corpus/_merge/$t
+    rm -rf "$small" && mkdir -p "$small"
+    find "fuzz/corpus/$t" -type f -size -1025c -exec cp {} "$small/" \;
+    cargo fuzz run --fuzz-dir fuzz "$t" -- -set_cover_merge=1 -use_counters=0 -use_cmp=0 -max_len=65535 \
+      -rss_limit_mb=2048 -timeout=10 "tests/fixtures/fuzz/$t" "$small" >"fuzz/logs/$t.merge.log" 2>&1 || status=1
+    grep -o 'MERGE-OUTER: [0-9]* new files' "fuzz/logs/$t.merge.log" | sed "s|^|$t: |" || true
+  done
+fi
 printf '%-8s %12s %10s %8s %8s %8s\n' target runs exec/s cov ft crashes
 for t in "${targets[@]}"; do
   log=fuzz/logs/$t.log

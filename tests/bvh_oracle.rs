@@ -18,6 +18,7 @@ mod common;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 
+use motionlake_oracle::bvh_anim;
 use bvh_anim::ChannelType;
 use motionlake::decode::bvh::decode;
 use motionlake::kinematics::world_positions;

@@ -472,8 +472,8 @@ fn exports_read_sources_again_with_the_options_they_were_indexed_with() {
 
     let unrecorded = SourceIndex { manifest: BTreeMap::new(), ..sources };
     let refused = takes::load_file(&info, &unrecorded).unwrap_err();
-    // `archive::read_member` reports a member its limits refuse as missing; the message could
-    // be better, the refusal is what counts here.
+    // Refused by the default ratio limit, and said so: the member is there, not missing.
     assert_eq!(refused.stage, "read", "{refused:?}");
-    assert!(refused.message.contains("no longer has a member takes/still.bvh"), "{refused:?}");
+    assert!(refused.message.contains("member takes/still.bvh was not read") && refused.message.contains("max_ratio"), "{refused:?}");
+    assert!(!refused.message.contains("no longer has"), "{refused:?}");
 }

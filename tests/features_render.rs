@@ -117,3 +117,32 @@ fn palette_is_table_4_1_in_order() {
         ["none", "left_step", "right_step", "begin_left_step", "begin_right_step", "end_left_step", "end_right_step", "reach", "retrieve", "turn"]
     );
 }
+
+#[test]
+fn render_colours_a_custom_primitive_by_its_label_map() {
+    // What `motionlake render --label-map mine.toml` draws: a primitive the map defines (`jump`,
+    // class `hop`, coloured [1, 2, 3]) gets its map colour in the PNG, not the grey of frames the
+    // palette does not know. One canvas type everywhere: viz's, re-exported by features and plot.
+    use motionlake::labels::plot;
+    use motionlake::labels::vocab::LabelMap;
+    use motionlake::labels::Segment;
+    let dir = tempfile::tempdir().unwrap();
+    let map_path = dir.path().join("mine.toml");
+    std::fs::write(&map_path, "name = \"mine\"\ndescription = \"d\"\nclasses = [\"none\", \"hop\"]\n[primitives]\nnone = \"none\"\njump = \"hop\"\n[colours]\nhop = [1, 2, 3]\n").unwrap();
+    let map = LabelMap::load(map_path.to_str().unwrap()).unwrap();
+    let segments = vec![Segment::new("none", 0, 100), Segment::new("jump", 100, 200)];
+    let options = RenderOptions { px_per_frame: 2, strip_height: 16 };
+    let canvas: motionlake::viz::Canvas = plot::label_picture(&pattern(), &[("import:gt.csv".into(), segments)], &map, &options).unwrap();
+    let _: &Canvas = &canvas;
+    let path = dir.path().join("mine.png");
+    canvas.write_png(&path).unwrap();
+    let (w, _, data) = decode(&path);
+    let px = |x: usize, y: usize| -> [u8; 3] {
+        let i = (y * w as usize + x) * 3;
+        [data[i], data[i + 1], data[i + 2]]
+    };
+    let strip = 226 + 8;
+    assert_eq!(px(2 * 150, strip), [1, 2, 3]);
+    assert_eq!(px(2 * 60, strip), motionlake::viz::PRIMITIVE_COLOURS[0].1);
+    assert_eq!(PRIMITIVE_COLOURS, motionlake::viz::PRIMITIVE_COLOURS);
+}

@@ -82,7 +82,8 @@ fn csv_json_and_parquet_imports_become_sources() {
     let rows = table::read_rows(&lake, LABELS_TABLE).unwrap();
     let csv: Vec<_> = rows.iter().filter(|r| r.source == "import:walks.csv").collect();
     let end = csv.iter().find(|r| r.primitive == "end_right_step").unwrap();
-    assert_eq!((end.start_frame, end.end_frame, end.source_row), (188, 250, Some(5)));
+    // source_row is the CSV file line (the header is line 1).
+    assert_eq!((end.start_frame, end.end_frame, end.source_row), (188, 250, Some(6)));
     assert_eq!(end.annotator.as_deref(), Some("jd"));
     assert!((end.end_time - 250.0 / 120.0).abs() < 1e-3, "{}", end.end_time);
     assert!(!end.run_id.is_empty());
@@ -108,18 +109,19 @@ fn bad_annotations_are_rejected_with_file_and_row_and_nothing_is_written() {
     let Some(lake) = lake(&tmp.path().join("lake")) else { return };
     let err = import::import_files(&lake, &[fixture("bad.csv")], &mixed10(), false).unwrap_err();
     let LabelError::Rejected(msg) = &err else { panic!("{err}") };
+    // CSV rows are file lines: the header is line 1, the first segment line 2.
     for (row, what) in [
-        (2, "overlaps row 1"),
-        (3, "outside take"),
-        (4, "unknown primitive 'moonwalk'"),
-        (5, "no take in the lake has source_path 'cmu/99_99.bvh'"),
-        (6, "empty range [330, 330)"),
-        (7, "start_frame 'three' is not a number"),
+        (3, "overlaps row 2"),
+        (4, "outside take"),
+        (5, "unknown primitive 'moonwalk'"),
+        (6, "no take in the lake has source_path 'cmu/99_99.bvh'"),
+        (7, "empty range [330, 330)"),
+        (8, "start_frame 'three' is not a number"),
     ] {
         let line = msg.lines().find(|l| l.contains(&format!("bad.csv row {row}:"))).unwrap_or_else(|| panic!("no row {row} in:\n{msg}"));
         assert!(line.contains(what), "row {row}: {line}");
     }
-    assert!(!msg.contains("row 1:"), "row 1 is fine:\n{msg}");
+    assert!(!msg.contains("row 2:"), "row 2 is fine:\n{msg}");
     assert!(msg.contains("348 frames"), "{msg}");
     assert!(table::read_rows(&lake, LABELS_TABLE).unwrap().is_empty(), "a rejected file wrote rows");
 
@@ -127,7 +129,7 @@ fn bad_annotations_are_rejected_with_file_and_row_and_nothing_is_written() {
     let out = bin().args(["labels", "import"]).arg(fixture("walks.csv")).arg(fixture("bad.csv")).arg("--lake").arg(lake.root()).output().unwrap();
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(stderr.contains("bad.csv row 4: unknown primitive 'moonwalk'") && stderr.contains("nothing was written"), "{stderr}");
+    assert!(stderr.contains("bad.csv row 5: unknown primitive 'moonwalk'") && stderr.contains("nothing was written"), "{stderr}");
     assert!(table::read_rows(&lake, LABELS_TABLE).unwrap().is_empty());
     // A file of the wrong kind, and an unknown lake.
     let out = bin().args(["labels", "import"]).arg(fixture("moonwalk-map.toml")).arg("--lake").arg(lake.root()).output().unwrap();

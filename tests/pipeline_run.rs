@@ -99,12 +99,86 @@ fn bad_pipeline_files_fail_before_anything_runs() {
     }
     assert!(!lake.exists(), "a bad pipeline must not write anything");
 
+    // Values are checked as the subcommands check their flags, by --check as by a run.
+    let values = [
+        ("gltf_fps = 0", "[index] gltf_fps (--gltf-fps) must be a positive number up to 10000, not 0"),
+        ("scaling = \"dataset\"", "[index] scaling (--scaling) dataset needs a ranges file"),
+        ("image_height = 5000", "[index] image_height (--image-height) must be 1 to 4096 rows, not 5000"),
+        ("[graph]\noutput = \"o\"\nmin_confidence = 1.5", "[graph] min_confidence (--min-confidence) must be between 0 and 1"),
+        ("[graph]\noutput = \"o\"\nclip_fps = 0", "[graph] clip_fps (--clip-fps) must be a rate above 0"),
+    ];
+    for (extra, needle) in values {
+        let file = write("value.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n{extra}\n", toml_path(&lake)));
+        for check in [true, false] {
+            let out = bin().arg("run").arg(&file).args(check.then_some("--check")).output().unwrap();
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{extra} (--check {check}): {err}");
+            assert!(err.contains(needle), "{extra} (--check {check}): expected '{needle}' in {err}");
+        }
+    }
+    // The same value on the command line gets the same message.
+    let out = bin().args(["index", "--quiet", "--gltf-fps", "0", "--lake"]).arg(&lake).arg(common::sample_data().join("cmu")).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains(values[0].1), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!lake.exists(), "a bad value must not write anything");
+
     // --check runs nothing either.
     let good = write("good.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[labels]\n", toml_path(&lake)));
     let check = bin().arg("run").arg(&good).arg("--check").output().unwrap();
     assert_eq!(check.status.code(), Some(0));
     assert!(String::from_utf8_lossy(&check.stdout).contains("index → labels"));
     assert!(!lake.exists());
+}
+
+/// Records what a run reports, as a program driving the library would.
+#[derive(Default)]
+struct Recorder {
+    begun: Vec<motionlake::pipeline::Stage>,
+    done: Vec<String>,
+}
+
+impl motionlake::pipeline::Observer for Recorder {
+    fn begin(&mut self, stage: motionlake::pipeline::Stage) {
+        self.begun.push(stage);
+    }
+    fn done(&mut self, outcome: &motionlake::pipeline::StageOutcome) {
+        self.done.push(outcome.counts());
+    }
+}
+
+#[test]
+fn a_pipeline_runs_from_the_library_without_the_command_line() {
+    use motionlake::pipeline::{self, Pipeline, RunSettings, Stage, StageOutcome};
+    let tmp = tempfile::tempdir().unwrap();
+    let (lake, out) = (tmp.path().join("lake"), tmp.path().join("graph"));
+    let text = format!(
+        "lake = \"{}\"\n[index]\nroots = [\"{}\"]\n[labels]\n[graph]\noutput = \"{}\"\nsource = \"auto:contact-v1\"\nclips = false\n",
+        toml_path(&lake),
+        toml_path(&common::sample_data().join("cmu")),
+        toml_path(&out)
+    );
+    let p = Pipeline::from_toml(&text, "inline").unwrap();
+    p.validate().unwrap();
+    let mut seen = Recorder::default();
+    let outcome = pipeline::run(&p, &RunSettings { name: "inline".into(), ..RunSettings::default() }, &mut seen);
+    assert!(outcome.error.is_none(), "{:?}", outcome.error);
+    assert_eq!(seen.begun, [Stage::Index, Stage::Labels, Stage::Graph]);
+    assert_eq!(seen.done.len(), 3);
+    assert!(seen.done[0].starts_with("6 files read (0 failed)"), "{:?}", seen.done);
+    let StageOutcome::Graph(graph) = &outcome.stages[2] else { panic!("the third stage is the graph: {:?}", outcome.stages) };
+    assert!(graph.nodes > 0 && out.join("graph.json").is_file());
+    assert_eq!((outcome.row.status.as_str(), outcome.row.stages.as_str()), ("ok", "index,labels,graph,report"));
+    assert_eq!(outcome.report.as_deref(), Some(lake.join("report.html").as_path()));
+    let runs = Lake::open(&lake).unwrap().read_table("runs").unwrap();
+    assert_eq!(common::strings(&runs, "pipeline"), [Some("inline".to_string())]);
+
+    // A failing stage is an error value naming the stage, and the run is still recorded.
+    let bad = Pipeline::from_toml(&text.replace("auto:contact-v1", "import:nothing"), "inline").unwrap();
+    let failed = pipeline::run(&bad, &RunSettings::default(), &mut pipeline::Silent);
+    let message = failed.error.map(|e| e.to_string()).unwrap_or_default();
+    assert!(message.starts_with("graph: ") && message.contains("import:nothing"), "{message}");
+    assert_eq!(failed.row.status, "failed");
+    assert_eq!(common::rows(&Lake::open(&lake).unwrap().read_table("runs").unwrap()), 2);
 }
 
 #[test]

@@ -81,3 +81,39 @@ fn report_opens_in_chromium_with_every_section() {
     let distinct: std::collections::HashSet<&[u8]> = pixels.chunks(info.line_size / info.width as usize).collect();
     assert!(distinct.len() > 200, "the screenshot shows pictures, not a blank page ({} colours)", distinct.len());
 }
+
+#[test]
+fn what_cannot_be_read_is_said_so_never_shown_as_missing() {
+    use motionlake::exports::report::{self, ReportInput};
+    use motionlake::labels::contact::{self, ContactParams};
+    use motionlake::lake::Lake;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("lake");
+    motionlake::index::run(&[common::sample_data().join("cmu")], &dir, &Default::default(), &indicatif::ProgressBar::hidden()).unwrap();
+    let lake = Lake::open(&dir).unwrap();
+    contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
+    let input = ReportInput {
+        pipeline: "p.toml".into(),
+        run_id: "r1".into(),
+        status: "ok".into(),
+        error: None,
+        started_at: "2026-12-20T00:00:00Z".into(),
+        seconds: 1.0,
+        stages: Vec::new(),
+        graph_svg: Some(tmp.path().join("gone/graph.svg")),
+    };
+    let path = tmp.path().join("report.html");
+    report::write_report(&lake.pinned().unwrap(), &input, &path).unwrap();
+    let html = fs::read_to_string(&path).unwrap();
+    assert!(html.contains("gone/graph.svg could not be read: "), "an unreadable graph picture says so");
+    assert!(!html.contains("did not run"), "and is not reported as a graph stage that did not run");
+    assert!(html.contains("strips: auto:contact-v1"), "the auto-labels are pictured");
+
+    // A labels table that cannot be read fails the report with the reason, instead of a page
+    // that shows the takes without their labels.
+    for part in lake.table_files("labels").unwrap() {
+        fs::write(&part, b"not parquet").unwrap();
+    }
+    let e = report::write_report(&lake.pinned().unwrap(), &input, &tmp.path().join("again.html")).expect_err("an unreadable labels table").to_string();
+    assert!(e.contains("labels"), "{e}");
+}

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::Args;
 use motionlake::labels::eval;
 use motionlake::labels::plot;
-use motionlake::labels::table::{SourceRef, LABELS_TABLE};
+use motionlake::labels::table::SourceRef;
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
 use motionlake::lake::Lake;
 
@@ -40,8 +40,7 @@ use motionlake::lake::Lake;
 ///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v1 \
 ///       --label-map walk-7 --confusion walk7.png --json
 ///
-///   motionlake eval --lake lake --reference import:gt.csv --candidate-table segments \
-///       --candidate model-2024-06
+///   motionlake eval --lake lake --reference import:gt.csv --candidate segments:3c3b23a7
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct EvalArgs {
@@ -49,21 +48,23 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DIR")]
     pub lake: PathBuf,
 
-    /// The source taken as truth (e.g. import:walks.csv).
+    /// The source taken as truth (e.g. import:walks.csv): a label source as `graph --source`
+    /// names one (`segments:<model id>`, `labels:<source>`, or a labels source).
     #[arg(long, value_name = "SOURCE")]
     pub reference: String,
 
-    /// The source being scored (e.g. auto:contact-v1).
+    /// The source being scored (e.g. auto:contact-v1, or segments:<model id>).
     #[arg(long, value_name = "SOURCE")]
     pub candidate: String,
 
-    /// Table holding the reference source.
-    #[arg(long, value_name = "TABLE", default_value = LABELS_TABLE)]
-    pub reference_table: String,
+    /// Read --reference as a source of this table, verbatim (for tables other than labels and
+    /// segments with the labels columns).
+    #[arg(long, value_name = "TABLE")]
+    pub reference_table: Option<String>,
 
-    /// Table holding the candidate source (a model's segments table has the labels columns).
-    #[arg(long, value_name = "TABLE", default_value = LABELS_TABLE)]
-    pub candidate_table: String,
+    /// Read --candidate as a source of this table, verbatim.
+    #[arg(long, value_name = "TABLE")]
+    pub candidate_table: Option<String>,
 
     /// Classes to compare in: a built-in map (walk-3, walk-7, mixed-3, mixed-5, mixed-6,
     /// mixed-10) or a TOML file.
@@ -88,8 +89,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?.pinned()?;
     let map = LabelMap::load(&args.label_map)?;
     let only = super::labels::selected(&lake, &args.sequence)?;
-    let reference = SourceRef::in_table(args.reference_table.clone(), args.reference.clone());
-    let candidate = SourceRef::in_table(args.candidate_table.clone(), args.candidate.clone());
+    let source = |table: &Option<String>, spec: &str| table.as_ref().map_or_else(|| SourceRef::parse(spec), |t| SourceRef::in_table(t.clone(), spec));
+    let (reference, candidate) = (source(&args.reference_table, &args.reference), source(&args.candidate_table, &args.candidate));
     let report = eval::evaluate_sources(&lake, &reference, &candidate, &map, only.as_ref()).context("evaluating")?;
     if let Some(path) = &args.confusion {
         let title = format!("{} vs {} ({})", report.candidate, report.reference, report.label_map);

@@ -1,16 +1,13 @@
 //! `motionlake experiment --lake DIR ...`: the thesis' comparison of networks under label noise.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::Args;
 use motionlake::labels::contact;
-use motionlake::labels::table::SourceRef;
-use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
-use motionlake::lake::{read, write_atomic, Lake};
-use motionlake::model::experiment::{self, ArchResult, ArchSpec, ExperimentSettings};
-use motionlake::model::train::TrainOptions;
+use motionlake::labels::vocab::DEFAULT_MAP;
+use motionlake::lake::Lake;
+use motionlake::model::experiment::{self, ArchResult, ExperimentSettings};
 
 /// Compare networks under label noise, as thesis §7.5 does (Tables 7.2-7.6)
 ///
@@ -129,9 +126,10 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
         noise_seed: args.noise_seed,
         output: args.output.clone(),
     };
-    let command: Vec<String> = std::env::args().collect();
-    let results = run_settings(&lake, &settings, args.quiet, &shell_line(&command), args.report.as_deref())?;
-    print!("{}", experiment::comparison_markdown(&results, &preamble(&lake, &settings, &shell_line(&command))?));
+    let command = shell_line(&std::env::args().collect::<Vec<_>>());
+    let results = experiment::run_settings(&lake, &settings, &command, args.report.as_deref(), &progress(args.quiet))?;
+    print_timings(&results, &settings, args.quiet);
+    print!("{}", experiment::comparison_markdown(&results, &experiment::preamble(&lake, &settings, &command)?));
     Ok(ExitCode::SUCCESS)
 }
 
@@ -142,80 +140,20 @@ pub fn shell_line(argv: &[String]) -> String {
     std::iter::once("motionlake".to_string()).chain(argv.iter().skip(1).map(quote)).collect::<Vec<_>>().join(" ")
 }
 
-/// What ran, on which data, how: the report's first lines.
-fn preamble(lake: &Lake, s: &ExperimentSettings, command: &str) -> anyhow::Result<String> {
-    let infos = read::image_infos(lake)?;
-    let conditions: Vec<String> = s.conditions().iter().map(|c| c.name()).collect();
-    Ok(format!(
-        "Networks {} trained on noisy copies of '{}' ({}), scored on the clean labels of held-out takes; \
-         {}-fold by take, {} epochs, batch {}, seed {}, noise seed {}; conditions {}; {} takes with motion images.\n\n\
-         Reproduce with:\n\n```\n{command}\n```",
-        s.architectures.join(", "),
-        s.labels,
-        s.label_map,
-        s.folds,
-        s.epochs,
-        s.batch,
-        s.seed,
-        s.noise_seed,
-        conditions.join(", "),
-        infos.len()
-    ))
+/// The experiment's progress bar (epochs), hidden with `quiet`.
+pub fn progress(quiet: bool) -> indicatif::ProgressBar {
+    super::progress_bar(quiet, 0, "experiment [{bar:30}] {pos}/{len} epochs {elapsed_precise} (eta {eta}) {msg}")
 }
 
-/// Runs an experiment from its settings (the subcommand and a pipeline's `[experiment]` stage):
-/// progress bar, checkpoints after every cell into `report` and `output`, the output files.
-pub fn run_settings(lake: &Lake, settings: &ExperimentSettings, quiet: bool, command: &str, report: Option<&Path>) -> anyhow::Result<Vec<ArchResult>> {
-    settings.validate()?;
-    let map = LabelMap::load(&settings.label_map)?;
-    let clean = SourceRef::labels(settings.labels.clone());
-    let height = read::image_infos(lake)?.values().next().map(|i| i.height).context("the lake has no motion images: index with images on")?;
-    let specs: Vec<ArchSpec> = settings.architectures.iter().map(|a| ArchSpec::parse(a, height, map.classes.len())).collect::<Result<_, _>>()?;
-    let conditions = settings.conditions();
-    let options = TrainOptions { epochs: settings.epochs, batch: settings.batch, seed: settings.seed, eval_every: settings.epochs, ..TrainOptions::default() };
-    let epochs = (conditions.len() * specs.len() * settings.folds * settings.epochs) as u64;
-    let bar = super::progress_bar(quiet, epochs, "experiment [{bar:30}] {pos}/{len} epochs {elapsed_precise} (eta {eta}) {msg}");
+/// Seconds per epoch of every network, and where the results are.
+pub fn print_timings(results: &[ArchResult], settings: &ExperimentSettings, quiet: bool) {
+    if quiet {
+        return;
+    }
+    for r in results {
+        eprintln!("{}: {:.2} s per epoch", r.spec.name, r.seconds_per_epoch());
+    }
     if let Some(dir) = &settings.output {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        eprintln!("results: {}", dir.join("comparison.md").display());
     }
-    let head = preamble(lake, settings, command)?;
-    let write = |results: &[ArchResult]| -> anyhow::Result<()> {
-        let json = serde_json::to_string_pretty(&serde_json::json!({ "settings": settings, "command": command, "results": results }))?;
-        if let Some(path) = report {
-            write_atomic(path, json.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
-        }
-        if let Some(dir) = &settings.output {
-            write_atomic(&dir.join("comparison.json"), json.as_bytes())?;
-            write_atomic(&dir.join("comparison.md"), experiment::comparison_markdown(results, &head).as_bytes())?;
-            if let Some(plot) = experiment::noise_plot(results) {
-                write_atomic(&dir.join("accuracy-vs-noise.png"), &plot.png_bytes().map_err(anyhow::Error::msg)?)?;
-            }
-        }
-        Ok(())
-    };
-    let results = experiment::compare(
-        lake,
-        &clean,
-        &conditions,
-        &map,
-        &specs,
-        &options,
-        settings.folds,
-        settings.noise_seed,
-        |arch, condition, fold, epoch| {
-            bar.set_message(format!("{arch} {condition} fold {}/{} epoch {epoch}", fold + 1, settings.folds));
-            bar.inc(1);
-        },
-        |partial| write(partial).map_err(|e| motionlake::model::ModelError::new(format!("{e:#}"))),
-    )?;
-    bar.finish_and_clear();
-    if !quiet {
-        for r in &results {
-            eprintln!("{}: {:.2} s per epoch", r.spec.name, r.seconds_per_epoch());
-        }
-        if let Some(dir) = &settings.output {
-            eprintln!("results: {}", dir.join("comparison.md").display());
-        }
-    }
-    Ok(results)
 }

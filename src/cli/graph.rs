@@ -5,11 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use motionlake::exports::graph::GraphOptions;
-use motionlake::exports::node_map::NodeMap;
-use motionlake::exports::{self, ExportOptions, ExportSummary};
-use motionlake::labels::table::{SourceRef, LABELS_TABLE};
-use motionlake::lake::schema::SEGMENTS_TABLE;
+use motionlake::exports::config::GraphConfig;
+use motionlake::exports::{self, ExportSummary};
 use motionlake::lake::Lake;
 
 /// Build a motion graph from segmented takes and export it for motion synthesis
@@ -57,44 +54,9 @@ pub struct GraphArgs {
     #[arg(long, value_name = "DIR")]
     pub lake: PathBuf,
 
-    /// Where the segments come from: `segments` (the segments table's only model), `labels`
-    /// (the labels table's only source), `segments:<model id or unique prefix>`, or a labels
-    /// source such as `auto:contact-v1`.
-    #[arg(long, value_name = "SOURCE", default_value = "segments")]
-    pub source: String,
-
-    /// Drop segments whose confidence is below X (0..1). Sources without confidences (hand or
-    /// auto labels) keep every segment.
-    #[arg(long, value_name = "X")]
-    pub min_confidence: Option<f32>,
-
-    /// Drop segments shorter than N frames.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub min_frames: usize,
-
-    /// The primitive -> node map (TOML); default: the built-in Morphable Graphs map.
-    #[arg(long, value_name = "FILE")]
-    pub node_map: Option<PathBuf>,
-
-    /// Only the graph (tables, graph.json, graph.svg, segments.csv): no clips, no package, and
-    /// the source files are not read except for turns.
-    #[arg(long)]
-    pub no_clips: bool,
-
-    /// The skeleton whose clips go into the Morphable Graphs output (a skeleton_id or a unique
-    /// prefix; one package holds one skeleton). Default: the one with the most clips; the
-    /// summary lists the others.
-    #[arg(long, value_name = "ID")]
-    pub skeleton: Option<String>,
-
-    /// The frame rate the Stage-A clips (mg/) are written at, so that short steps still have
-    /// the 20 frames DFKI's model builder needs; `native` keeps each take's own rate.
-    #[arg(long, value_name = "FPS", default_value = "120", value_parser = parse_clip_fps)]
-    pub clip_fps: ClipFps,
-
-    /// The output folder (created if missing).
-    #[arg(long, short, value_name = "OUT")]
-    pub output: PathBuf,
+    /// What to export and how: the same settings as a pipeline's `[graph]`.
+    #[command(flatten)]
+    pub config: GraphConfig,
 
     /// Exit with status 1 when some takes could not be exported (clips kept out of mg/ for
     /// DFKI's builder do not count).
@@ -110,49 +72,6 @@ pub struct GraphArgs {
     pub quiet: bool,
 }
 
-/// A `--clip-fps` value: a rate, or `None` for each take's own.
-pub type ClipFps = Option<f64>;
-
-/// Parses `--clip-fps`: a positive rate up to 1,000, or `native`.
-pub fn parse_clip_fps(text: &str) -> Result<ClipFps, String> {
-    if text == "native" {
-        return Ok(None);
-    }
-    let fps: f64 = text.parse().map_err(|_| format!("'{text}' is neither a frame rate nor 'native'"))?;
-    if !(fps > 0.0 && fps <= 1000.0) {
-        return Err(format!("'{text}': give a rate above 0 and up to 1000 fps, or 'native'"));
-    }
-    Ok(Some(fps))
-}
-
-/// The source a `--source` value names.
-pub fn source_ref(spec: &str) -> SourceRef {
-    match spec {
-        "segments" => SourceRef::in_table(SEGMENTS_TABLE, "*"),
-        "labels" => SourceRef::in_table(LABELS_TABLE, "*"),
-        other => SourceRef::parse(other),
-    }
-}
-
-/// The library options a `graph` command line (or a pipeline's `[graph]`) means.
-pub fn export_options(args: &GraphArgs) -> anyhow::Result<ExportOptions> {
-    if let Some(x) = args.min_confidence {
-        anyhow::ensure!((0.0..=1.0).contains(&x), "--min-confidence must be between 0 and 1, not {x}");
-    }
-    let node_map = match &args.node_map {
-        Some(path) => NodeMap::load(path)?,
-        None => NodeMap::builtin()?,
-    };
-    Ok(ExportOptions {
-        source: source_ref(&args.source),
-        graph: GraphOptions { min_confidence: args.min_confidence, min_frames: args.min_frames },
-        node_map,
-        morphable: !args.no_clips,
-        skeleton: args.skeleton.clone(),
-        clip_fps: args.clip_fps,
-    })
-}
-
 /// The export's progress bar (files read), hidden with `quiet`.
 pub fn progress(quiet: bool) -> indicatif::ProgressBar {
     super::progress_bar(quiet, 0, "graph [{bar:30}] {human_pos}/{human_len} files {elapsed_precise} (eta {eta})")
@@ -161,9 +80,9 @@ pub fn progress(quiet: bool) -> indicatif::ProgressBar {
 /// Runs `motionlake graph`.
 pub fn run(args: GraphArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
-    let options = export_options(&args)?;
+    let options = args.config.options()?;
     let bar = progress(args.quiet);
-    let summary = exports::export(&lake, &options, &args.output, &bar)?;
+    let summary = exports::export(&lake, &options, &args.config.output, &bar)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
     } else {

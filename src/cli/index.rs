@@ -6,11 +6,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use motionlake::decode::DecodeOptions;
-use motionlake::features::{DatasetRanges, FeatureOptions, LocalFrame, MappingOverrides, Scaling};
-use motionlake::index::{self, FeatureConfig, IndexOptions, IndexSummary};
-use motionlake::archive::ArchiveLimits;
-use motionlake::limits::Limits;
+use motionlake::index::{self, IndexConfig, IndexSummary};
 
 use super::EXIT_BAD_INPUT;
 
@@ -50,10 +46,6 @@ use super::EXIT_BAD_INPUT;
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct IndexArgs {
-    /// Directories (or single files) to crawl. Symlinks are not followed.
-    #[arg(required = true, value_name = "ROOT")]
-    pub roots: Vec<PathBuf>,
-
     /// The lake directory to write; created if missing.
     #[arg(long, value_name = "DIR")]
     pub lake: PathBuf,
@@ -61,10 +53,6 @@ pub struct IndexArgs {
     /// Worker threads [default: one per core].
     #[arg(long, short = 'j', value_name = "N")]
     pub jobs: Option<usize>,
-
-    /// Sampling rate for glTF animations, in frames per second.
-    #[arg(long, value_name = "FPS", default_value_t = 30.0)]
-    pub gltf_fps: f64,
 
     /// Exit with status 1 if any file failed to decode, and refuse what is otherwise kept with a
     /// warning: a BVH file that ends inside its last declared frame becomes an error row instead
@@ -89,88 +77,6 @@ pub struct IndexArgs {
     #[arg(long)]
     pub json: bool,
 
-    /// Largest file read, in bytes; larger files become error rows.
-    #[arg(long, value_name = "BYTES", default_value_t = Limits::default().max_file_bytes, help_heading = "Limits")]
-    pub max_file_bytes: u64,
-
-    /// Most frames one take may declare.
-    #[arg(long, value_name = "N", default_value_t = Limits::default().max_frames, help_heading = "Limits")]
-    pub max_frames: u64,
-
-    /// Most joints one skeleton may have.
-    #[arg(long, value_name = "N", default_value_t = Limits::default().max_joints, help_heading = "Limits")]
-    pub max_joints: u64,
-
-    /// Most channels one BVH file may declare (sum over joints).
-    #[arg(long, value_name = "N", default_value_t = Limits::default().max_channels, help_heading = "Limits")]
-    pub max_channels: u64,
-
-    /// Most values in one take: frames × channels, and frames × joints.
-    #[arg(long, value_name = "N", default_value_t = Limits::default().max_values, help_heading = "Limits")]
-    pub max_values: u64,
-
-    /// Longest line of a BVH file, in bytes.
-    #[arg(long, value_name = "BYTES", default_value_t = Limits::default().max_line_bytes, help_heading = "Limits")]
-    pub max_line_bytes: u64,
-
-    /// Largest glTF buffer, declared or loaded, in bytes.
-    #[arg(long, value_name = "BYTES", default_value_t = Limits::default().max_buffer_bytes, help_heading = "Limits")]
-    pub max_buffer_bytes: u64,
-
-    /// Most elements in one glTF accessor.
-    #[arg(long, value_name = "N", default_value_t = Limits::default().max_accessor_count, help_heading = "Limits")]
-    pub max_accessor_count: u64,
-
-    /// Most entries in one archive (.zip, .tar, .tar.gz, .tgz); more stops the archive.
-    #[arg(long, value_name = "N", default_value_t = ArchiveLimits::default().max_members, help_heading = "Archives")]
-    pub max_members: u64,
-
-    /// Largest archive member read, in uncompressed bytes; larger members become error rows.
-    #[arg(long, value_name = "BYTES", default_value_t = ArchiveLimits::default().max_member_bytes, help_heading = "Archives")]
-    pub max_member_bytes: u64,
-
-    /// Most uncompressed bytes read from one archive, nested archives included.
-    #[arg(long, value_name = "BYTES", default_value_t = ArchiveLimits::default().max_total_bytes, help_heading = "Archives")]
-    pub max_total_bytes: u64,
-
-    /// Highest compression ratio accepted for a member over 1 MiB, and for a .tar.gz stream
-    /// (zip bombs).
-    #[arg(long, value_name = "N", default_value_t = ArchiveLimits::default().max_ratio, help_heading = "Archives")]
-    pub max_ratio: u64,
-
-    /// Archives inside archives: 1 reads archives in an archive but none deeper; 0 reads none.
-    #[arg(long, value_name = "N", default_value_t = ArchiveLimits::default().max_depth, help_heading = "Archives")]
-    pub max_depth: u32,
-
-    /// Skip the feature stage: no canonical joint mapping, no motion_images or joint_maps rows.
-    #[arg(long, help_heading = "Motion images")]
-    pub no_images: bool,
-
-    /// Rows H of every motion image (the 19 canonical joints are resized to H by bicubic
-    /// interpolation).
-    #[arg(long, value_name = "H", default_value_t = 224, help_heading = "Motion images")]
-    pub image_height: usize,
-
-    /// Coordinate frame of the canonical positions: `root` zeroes the root transform (the
-    /// thesis), `body` then rotates once per take into left/up/forward body axes so different rigs
-    /// agree, `heading` removes only ground translation and yaw.
-    #[arg(long, value_enum, value_name = "FRAME", default_value = "body", help_heading = "Motion images")]
-    pub local_frame: FrameArg,
-
-    /// How positions become 0..255: `per-take` stretches each axis over the take (the thesis);
-    /// `dataset` uses the fixed ranges of --ranges, so one motion gets one colour in every take.
-    #[arg(long, value_enum, value_name = "MODE", default_value = "per-take", help_heading = "Motion images")]
-    pub scaling: ScalingArg,
-
-    /// Dataset ranges (JSON, as written by `motionlake ranges`) for --scaling dataset.
-    #[arg(long, value_name = "FILE", help_heading = "Motion images")]
-    pub ranges: Option<PathBuf>,
-
-    /// TOML file that fixes individual canonical joints for rigs the built-in profiles and the
-    /// structural heuristic get wrong, e.g. `[joints]` then `left_wrist = "L_Hand"`.
-    #[arg(long, value_name = "FILE", help_heading = "Motion images")]
-    pub joint_map: Option<PathBuf>,
-
     /// After indexing, segment every new take with this DT-FCN model (as `motionlake segment`).
     #[arg(long, value_name = "FILE", help_heading = "Segmentation")]
     pub model: Option<PathBuf>,
@@ -178,92 +84,15 @@ pub struct IndexArgs {
     /// The ONNX Runtime library, for --model.
     #[arg(long, value_name = "PATH", help_heading = "Segmentation")]
     pub ort_lib: Option<PathBuf>,
+
+    // Last: its flattened Limits and Archives headings would otherwise cover the flags after it.
+    /// What to read and how to make motion images: the same settings as a pipeline's `[index]`.
+    #[command(flatten)]
+    pub config: IndexConfig,
 }
 
 fn parse_shard(text: &str) -> Result<index::Shard, String> {
     index::Shard::parse(text)
-}
-
-/// `--local-frame` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum FrameArg {
-    /// Root transform zeroed, in the root joint's own axes.
-    Root,
-    /// Root zeroed, then rotated into the body's left/up/forward axes.
-    Body,
-    /// Only ground-plane translation and yaw removed; height kept.
-    Heading,
-}
-
-/// `--scaling` values.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum ScalingArg {
-    /// Per take and axis, min..max → 0..255.
-    PerTake,
-    /// Fixed per-axis ranges from --ranges, in leg lengths.
-    Dataset,
-}
-
-fn feature_config(args: &IndexArgs) -> anyhow::Result<Option<FeatureConfig>> {
-    if args.no_images {
-        return Ok(None);
-    }
-    let frame = match args.local_frame {
-        FrameArg::Root => LocalFrame::Root,
-        FrameArg::Body => LocalFrame::Body,
-        FrameArg::Heading => LocalFrame::Heading,
-    };
-    let scaling = match (args.scaling, &args.ranges) {
-        (ScalingArg::PerTake, None) => Scaling::PerTake,
-        (ScalingArg::PerTake, Some(_)) => anyhow::bail!("--ranges needs --scaling dataset"),
-        (ScalingArg::Dataset, None) => anyhow::bail!("--scaling dataset needs --ranges FILE (make one with `motionlake ranges`)"),
-        (ScalingArg::Dataset, Some(path)) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            let ranges: DatasetRanges = serde_json::from_str(&text).with_context(|| format!("{} is not a ranges file", path.display()))?;
-            if ranges.frame.is_some_and(|f| f != frame) {
-                anyhow::bail!("{} was computed in the '{}' frame, not '{}'", path.display(), ranges.frame.map_or("", |f| f.as_str()), frame.as_str());
-            }
-            ranges.scaling().with_context(|| format!("{} holds no ranges", path.display()))?
-        }
-    };
-    let overrides = match &args.joint_map {
-        None => None,
-        Some(path) => {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            Some(MappingOverrides::from_toml(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?)
-        }
-    };
-    Ok(Some(FeatureConfig { height: args.image_height, options: FeatureOptions { frame, ..FeatureOptions::default() }, scaling, overrides }))
-}
-
-/// The library options an `index` command line (or a pipeline's `[index]`) means.
-pub fn index_options(args: &IndexArgs) -> anyhow::Result<IndexOptions> {
-    if !(args.gltf_fps.is_finite() && args.gltf_fps > 0.0 && args.gltf_fps <= 10_000.0) {
-        anyhow::bail!("--gltf-fps must be a positive number up to 10000, got {}", args.gltf_fps);
-    }
-    let limits = Limits {
-        max_file_bytes: args.max_file_bytes,
-        max_frames: args.max_frames,
-        max_joints: args.max_joints,
-        max_channels: args.max_channels,
-        max_values: args.max_values,
-        max_line_bytes: args.max_line_bytes,
-        max_buffer_bytes: args.max_buffer_bytes,
-        max_accessor_count: args.max_accessor_count,
-    };
-    let features = feature_config(args)?;
-    Ok(IndexOptions { jobs: args.jobs.unwrap_or(0), decode: DecodeOptions { gltf_fps: args.gltf_fps, limits, strict: args.strict }, features,
-        archive: ArchiveLimits {
-            max_members: args.max_members,
-            max_member_bytes: args.max_member_bytes,
-            max_total_bytes: args.max_total_bytes,
-            max_ratio: args.max_ratio,
-            max_depth: args.max_depth,
-        },
-        force: args.force,
-    })
 }
 
 /// The indexing progress bar (files, MB/s), hidden with `quiet`.
@@ -280,7 +109,8 @@ pub fn progress(quiet: bool) -> ProgressBar {
 }
 
 pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
-    let options = index_options(&args)?;
+    let options = args.config.options(args.jobs.unwrap_or(0), args.strict, args.force)?;
+    let roots = &args.config.roots;
     let progress = progress(args.quiet);
     let runtime = super::segment::RuntimeArgs { ort_lib: args.ort_lib.clone(), jobs: args.jobs.unwrap_or(0), ort_threads: 1 };
     // Loaded before the crawl, not after it: an unusable model or ONNX Runtime fails fast.
@@ -289,7 +119,7 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         if model.is_some() {
             anyhow::bail!("--model segments published takes; with --shard, run `motionlake segment` after `motionlake commit`");
         }
-        let summary = index::stage(&args.roots, &args.lake, &options, shard, &progress).with_context(|| format!("staging shard {shard} of {}", args.lake.display()))?;
+        let summary = index::stage(roots, &args.lake, &options, shard, &progress).with_context(|| format!("staging shard {shard} of {}", args.lake.display()))?;
         if args.json {
             println!("{}", serde_json::to_string_pretty(&summary)?);
         } else {
@@ -298,7 +128,7 @@ pub fn run(args: IndexArgs) -> anyhow::Result<ExitCode> {
         }
         return Ok(if args.strict && summary.any_failed() { ExitCode::from(EXIT_BAD_INPUT) } else { ExitCode::SUCCESS });
     }
-    let summary = index::run(&args.roots, &args.lake, &options, &progress).with_context(|| format!("indexing into {}", args.lake.display()))?;
+    let summary = index::run(roots, &args.lake, &options, &progress).with_context(|| format!("indexing into {}", args.lake.display()))?;
     let segmented = match &model {
         Some(model) => {
             let lake = motionlake::lake::Lake::open(&args.lake)?;

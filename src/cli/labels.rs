@@ -77,7 +77,8 @@ pub enum LabelsCommand {
 ///
 /// A file is rejected as a whole when a take is unknown, a range is empty or outside its take,
 /// two segments of one take overlap, or a primitive is unknown; every problem is listed with
-/// its file and row number (CSV: the line after the header is row 1), and nothing is written.
+/// its file and row number (CSV: the file line where the record starts, the header being line 1;
+/// JSON: the array index + 1; Parquet: the row + 1), and nothing is written.
 ///
 /// Exit status: 0 when imported, 1 when a file was rejected, 2 on other errors.
 ///

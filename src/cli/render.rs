@@ -5,16 +5,19 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Args;
-use motionlake::features::{self, LabelStrip, RenderOptions, PRIMITIVE_COLOURS};
+use motionlake::features::RenderOptions;
+use motionlake::labels::plot;
 use motionlake::labels::table::{read_source_named, SourceRef};
+use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
 use motionlake::lake::{read, Lake};
 
 /// Draw a take's motion image as a PNG, with one coloured strip per label source under it
 ///
 /// Frames run left to right, the H image rows top to bottom (hips first, feet last), red/green/blue
 /// = x/y/z of each canonical joint. Under the image, each --labels source becomes a strip coloured
-/// by primitive (thesis Table 4.1 order, the same colours everywhere), grey where unlabelled, with
-/// a legend. A walking take shows its steps as a repeating pattern in the leg rows.
+/// by the class of each primitive under --label-map (the map's `[colours]`, else the primitive's own
+/// colour, the same everywhere), grey where unlabelled or unknown to the map, with the map's classes
+/// as the legend. A walking take shows its steps as a repeating pattern in the leg rows.
 ///
 /// The take is named by its sequence_id, or by any unique part of its source path (and clip).
 ///
@@ -26,6 +29,8 @@ use motionlake::lake::{read, Lake};
 ///
 ///   motionlake render --lake out/lake --sequence 16_27 --labels auto:contact-v1 \
 ///       --labels segments:3c3b23a72a76925c -o predicted.png
+///
+///   motionlake render --lake out/lake --sequence 16_27 --labels import:gt.csv --label-map my-map.toml -o mine.png
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct RenderArgs {
@@ -46,6 +51,12 @@ pub struct RenderArgs {
     #[arg(long, value_name = "SOURCE")]
     pub labels: Vec<String>,
 
+    /// Label map whose classes colour the strips: a built-in name (walk-3, walk-7, mixed-3,
+    /// mixed-5, mixed-6, mixed-10) or a TOML file (which may define primitives and colours of its
+    /// own). Default: the ten primitives of thesis Table 4.1.
+    #[arg(long, value_name = "MAP", default_value = DEFAULT_MAP)]
+    pub label_map: String,
+
     /// Horizontal pixels per frame.
     #[arg(long, value_name = "PX", default_value_t = 1)]
     pub px_per_frame: usize,
@@ -57,21 +68,14 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let take = super::labels::find_take(&sequences, &args.sequence)?;
     let image = read::motion_image(&lake, &take.sequence_id)?
         .with_context(|| format!("{} {} has no motion image (see sequences.mapping_notes)", take.source_path, take.clip))?;
-    let mut strips = Vec::new();
+    let map = LabelMap::load(&args.label_map)?;
+    let mut sources = Vec::new();
     for source in &args.labels {
-        let (source_ref, segments) = read_source_named(&lake, &SourceRef::parse(source))?;
-        let mut per_frame = vec![None; image.frames];
-        for seg in segments.get(&take.sequence_id).into_iter().flatten() {
-            let colour = PRIMITIVE_COLOURS.iter().position(|(name, _)| *name == seg.primitive);
-            for slot in per_frame.iter_mut().take(seg.end.min(image.frames)).skip(seg.start) {
-                *slot = colour;
-            }
-        }
-        strips.push(LabelStrip { name: source_ref.to_string(), per_frame });
+        let (source_ref, mut segments) = read_source_named(&lake, &SourceRef::parse(source))?;
+        sources.push((source_ref.to_string(), segments.remove(&take.sequence_id).unwrap_or_default()));
     }
     let options = RenderOptions { px_per_frame: args.px_per_frame.max(1), ..RenderOptions::default() };
-    features::render_png_with(&image, &strips, &PRIMITIVE_COLOURS, &options, &args.output)
-        .with_context(|| format!("writing {}", args.output.display()))?;
+    plot::label_picture(&image, &sources, &map, &options)?.write_png(&args.output).with_context(|| format!("writing {}", args.output.display()))?;
     println!("{} ({} {}, {} frames × {} rows)", args.output.display(), take.source_path, take.clip, image.frames, image.height);
     Ok(ExitCode::SUCCESS)
 }

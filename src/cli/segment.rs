@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::Args;
 use motionlake::lake::Lake;
 use motionlake::model::runtime::SegmentModel;
-use motionlake::segments::{self, SegmentOptions, SegmentSummary};
+use motionlake::segments::{SegmentConfig, SegmentOptions, SegmentSummary};
 
 /// Segment every take into motion primitives with a trained model (ONNX Runtime)
 ///
@@ -35,8 +35,7 @@ use motionlake::segments::{self, SegmentOptions, SegmentSummary};
 ///
 ///   motionlake segment --lake lake --model model.onnx --force --sequence 16_27
 ///
-///   motionlake eval --lake lake --reference auto:contact-v1 --candidate-table segments \
-///       --candidate <model id>
+///   motionlake eval --lake lake --reference auto:contact-v1 --candidate segments:<model id>
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct SegmentArgs {
@@ -44,16 +43,12 @@ pub struct SegmentArgs {
     #[arg(long, value_name = "DIR")]
     pub lake: PathBuf,
 
-    /// The model (an ONNX file written by `motionlake train`).
-    #[arg(long, value_name = "FILE")]
-    pub model: PathBuf,
+    /// The model and whether to redo takes: the same settings as a pipeline's `[segment]`.
+    #[command(flatten)]
+    pub config: SegmentConfig,
 
     #[command(flatten)]
     pub runtime: RuntimeArgs,
-
-    /// Segment again takes this model already segmented, replacing its rows.
-    #[arg(long)]
-    pub force: bool,
 
     /// Only these takes (sequence_id or a unique part of "source_path clip"); repeatable.
     #[arg(long, value_name = "ID")]
@@ -91,11 +86,15 @@ pub fn load_model(model_path: &std::path::Path, runtime: &RuntimeArgs) -> anyhow
     SegmentModel::load(model_path, runtime.ort_lib.as_deref(), runtime.ort_threads).with_context(|| format!("loading {}", model_path.display()))
 }
 
+/// The segment stage's progress bar (frames), hidden with `quiet`.
+pub fn progress(quiet: bool) -> indicatif::ProgressBar {
+    super::progress_bar(quiet, 0, "segment [{bar:30}] {human_pos}/{human_len} frames {per_sec} {elapsed_precise} (eta {eta})")
+}
+
 /// Segments the lake with a loaded model; shared by `segment` and `index --model`.
 pub fn segment(lake: &Lake, model: &SegmentModel, runtime: &RuntimeArgs, options: &SegmentOptions, quiet: bool) -> anyhow::Result<SegmentSummary> {
-    let bar = super::progress_bar(quiet, 0, "segment [{bar:30}] {human_pos}/{human_len} frames {per_sec} {elapsed_precise} (eta {eta})");
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(runtime.jobs).build().context("starting worker threads")?;
-    let summary = pool.install(|| segments::segment_lake(lake, model, options, &bar))?;
+    let bar = progress(quiet);
+    let summary = motionlake::pipeline::segment_on_pool(lake, model, options, runtime.jobs, &bar).map_err(|e| anyhow::anyhow!(e))?;
     bar.finish_and_clear();
     Ok(summary)
 }
@@ -138,8 +137,8 @@ pub fn print_summary(s: &SegmentSummary) {
 pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
     let only = super::labels::selected(&lake, &args.sequence)?;
-    let options = SegmentOptions { force: args.force, only, run_id: None };
-    let model = load_model(&args.model, &args.runtime)?;
+    let options = SegmentOptions { force: args.config.force, only, run_id: None };
+    let model = load_model(&args.config.model, &args.runtime)?;
     let summary = segment(&lake, &model, &args.runtime, &options, args.quiet || args.json)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);

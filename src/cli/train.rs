@@ -1,21 +1,19 @@
 //! `motionlake train --lake DIR --labels SOURCE --label-map MAP -o model.onnx`
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use motionlake::labels::contact;
 use motionlake::labels::eval::{evaluate, Metrics, Report, TakeFrames};
 use motionlake::labels::plot;
-use motionlake::labels::table::{SourceRef, LABELS_TABLE};
-use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
+use motionlake::labels::vocab::LabelMap;
 use motionlake::lake::{write_atomic, Lake};
 use motionlake::model::onnx;
-use motionlake::model::{ArchKind, Architecture, InputRange, Model};
+use motionlake::model::config::TrainConfig;
+use motionlake::model::{ArchKind, Architecture, Model};
 use motionlake::model::train::{self, EpochReport, Example, Holdout, TrainOptions};
-use serde::Deserialize;
 use serde_json::json;
 
 /// Train a segmentation network on labelled takes and write it as an ONNX model
@@ -72,92 +70,18 @@ use serde_json::json;
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct TrainArgs {
-    /// The lake to read (needs motion images and a label source).
-    #[arg(long, value_name = "DIR")]
-    pub lake: Option<PathBuf>,
-
-    /// The label source to learn [default: auto:contact-v1].
-    #[arg(long, value_name = "SOURCE")]
-    pub labels: Option<String>,
-
-    /// Table holding the label source.
-    #[arg(long, value_name = "TABLE")]
-    pub labels_table: Option<String>,
-
-    /// Classes: a built-in map (walk-3, walk-7, mixed-3, mixed-5, mixed-6, mixed-10) or a TOML
-    /// file [default: mixed-10].
-    #[arg(long, value_name = "MAP")]
-    pub label_map: Option<String>,
-
-    /// Where to write the model (ONNX).
-    #[arg(short, long, value_name = "FILE")]
-    pub output: Option<PathBuf>,
+    /// What to train on, which network, and how (also the keys of --config).
+    #[command(flatten)]
+    pub settings: TrainConfig,
 
     /// Read options from this TOML file (command-line options override it).
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
 
-    /// Network family [default: dtfcn].
-    #[arg(long, value_name = "ARCH", value_enum)]
-    pub arch: Option<ArchKind>,
-
-    /// Kernel width: DT-FCN's w (odd), ED-TCN's (odd), DilatedTCN's [default: 3, 25, 2].
-    #[arg(long, value_name = "W")]
-    pub width: Option<usize>,
-
-    /// Layer sizes, comma-separated: DT-FCN filters per hidden layer, FFN hidden widths, ED-TCN
-    /// encoder filters, DilatedTCN filters, Bi-LSTM units [default: 64,64,128,256,512 | 512,512 |
-    /// 64,96 | 64 | 64].
-    #[arg(long, value_name = "LIST", value_delimiter = ',')]
-    pub filters: Option<Vec<usize>>,
-
-    /// Input scaling: bytes (0..255) or symmetric ([-1, 1]) [default: bytes for dtfcn,
-    /// symmetric for the others].
-    #[arg(long, value_name = "RANGE", value_enum)]
-    pub input_range: Option<InputRange>,
-
-    /// Class-balanced frames: each epoch scores as many random frames per class as the rarest
-    /// class has (thesis §5.2.2).
-    #[arg(long)]
-    pub balance: bool,
-
-    /// Passes over the training takes [default: 100].
-    #[arg(long, value_name = "N")]
-    pub epochs: Option<usize>,
-
-    /// Takes per optimizer step [default: 8].
-    #[arg(long, value_name = "N")]
-    pub batch: Option<usize>,
-
-    /// Adam's learning rate [default: 0.001].
-    #[arg(long, value_name = "RATE")]
-    pub learning_rate: Option<f64>,
-
-    /// Dropout rate [default: 0.5 for dtfcn (before the classifier), 0.3 spatial for edtcn and
-    /// dilatedtcn (Lea et al.), 0 for ffn and bilstm].
-    #[arg(long, value_name = "P")]
-    pub dropout: Option<f64>,
-
-    /// Seed for weights, shuffling, dropout and the split [default: 1].
-    #[arg(long, value_name = "N")]
-    pub seed: Option<u64>,
-
-    /// Hold out this fraction of the takes (0 trains on all) [default: 0.2].
-    #[arg(long, value_name = "FRACTION")]
-    pub holdout: Option<f64>,
-
-    /// K-fold cross-validation by take before training the exported model on all takes.
-    #[arg(long, value_name = "K", conflicts_with = "holdout")]
-    pub folds: Option<usize>,
-
     /// Train w = 1, 3 and 5 on the same split and report parameters, receptive field and
     /// accuracy (thesis Table 7.1); writes no model unless -o is given (then the w = 3 one).
     #[arg(long)]
     pub receptive_field_study: bool,
-
-    /// Only these takes (sequence_id or a unique part of "source_path clip"); repeatable.
-    #[arg(long, value_name = "ID")]
-    pub sequence: Vec<String>,
 
     /// Worker threads (0 = one per core).
     #[arg(long, short = 'j', value_name = "N", default_value_t = 0)]
@@ -178,46 +102,6 @@ pub struct TrainArgs {
     /// No progress bar.
     #[arg(long, short)]
     pub quiet: bool,
-}
-
-/// The TOML form of the options.
-#[derive(Debug, Default, Deserialize)]
-#[serde(deny_unknown_fields)]
-struct TrainConfig {
-    lake: Option<PathBuf>,
-    labels: Option<String>,
-    labels_table: Option<String>,
-    label_map: Option<String>,
-    output: Option<PathBuf>,
-    arch: Option<ArchKind>,
-    width: Option<usize>,
-    filters: Option<Vec<usize>>,
-    input_range: Option<InputRange>,
-    #[serde(default)]
-    balance: bool,
-    epochs: Option<usize>,
-    batch: Option<usize>,
-    learning_rate: Option<f64>,
-    dropout: Option<f64>,
-    seed: Option<u64>,
-    holdout: Option<f64>,
-    folds: Option<usize>,
-    #[serde(default)]
-    sequence: Vec<String>,
-    /// Free text for people (ignored).
-    #[allow(dead_code)]
-    description: Option<String>,
-}
-
-fn load_config(path: &Path) -> anyhow::Result<TrainConfig> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let mut c: TrainConfig = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-    // Paths in a config file are relative to the directory it is run from (the project root for
-    // pipelines/*.toml), as on the command line.
-    if c.lake.as_ref().is_some_and(|p| p.as_os_str().is_empty()) {
-        c.lake = None;
-    }
-    Ok(c)
 }
 
 fn progress(quiet: bool, epochs: usize, what: &str) -> ProgressBar {
@@ -285,61 +169,39 @@ fn metrics_line(m: &Metrics) -> String {
 
 /// Runs `train`.
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
-    let config = match &args.config {
-        Some(p) => load_config(p)?,
+    let file = match &args.config {
+        Some(p) => TrainConfig::load(p)?,
         None => TrainConfig::default(),
     };
+    let config = args.settings.clone().over(file);
+    config.validate()?;
     if args.jobs > 0 {
         // The global pool: training's per-take gradients run on it.
         let _ = rayon::ThreadPoolBuilder::new().num_threads(args.jobs).build_global();
     }
-    let Some(lake_dir) = args.lake.clone().or(config.lake.clone()) else {
+    let Some(lake_dir) = config.lake.clone() else {
         bail!("no lake: give --lake DIR (or `lake = \"...\"` in --config)");
     };
     let lake = Lake::open(&lake_dir)?.pinned()?;
-    let source_name = args.labels.clone().or(config.labels.clone()).unwrap_or_else(|| contact::SOURCE.to_string());
-    let table = args.labels_table.clone().or(config.labels_table.clone()).unwrap_or_else(|| LABELS_TABLE.to_string());
-    let map_name = args.label_map.clone().or(config.label_map.clone()).unwrap_or_else(|| DEFAULT_MAP.to_string());
-    let map = LabelMap::load(&map_name)?;
-    let output = args.output.clone().or(config.output.clone());
-    let defaults = TrainOptions::default();
-    let options = TrainOptions {
-        epochs: args.epochs.or(config.epochs).unwrap_or(defaults.epochs),
-        batch: args.batch.or(config.batch).unwrap_or(defaults.batch),
-        learning_rate: args.learning_rate.or(config.learning_rate).unwrap_or(defaults.learning_rate),
-        dropout: args.dropout.or(config.dropout),
-        balance: args.balance || config.balance,
-        seed: args.seed.or(config.seed).unwrap_or(defaults.seed),
-        ..defaults
-    };
-    let kind = args.arch.or(config.arch).unwrap_or_default();
-    let base = Architecture::default_for(kind, 2);
-    let width = args.width.or(config.width).unwrap_or(base.width);
-    let filters = args.filters.clone().or(config.filters.clone()).unwrap_or_else(|| base.filters.clone());
-    let input_range = args.input_range.or(config.input_range).unwrap_or(base.input_range);
+    let map = LabelMap::load(config.label_map())?;
+    let output = config.output.clone();
+    let options = config.options();
+    let kind = config.kind();
     if args.receptive_field_study && kind != ArchKind::Dtfcn {
         bail!("--receptive-field-study trains DT-FCN w = 1, 3, 5; it does not combine with --arch {kind}");
     }
-    let folds = args.folds.or(if args.holdout.is_some() { None } else { config.folds });
-    let holdout_fraction = args.holdout.or(if args.folds.is_some() { None } else { config.holdout }).unwrap_or(0.2);
+    let folds = config.folds;
+    let holdout_fraction = config.holdout_fraction();
     if output.is_none() && folds.is_none() && !args.receptive_field_study {
         bail!("no output: give -o model.onnx (or `output = \"...\"` in --config), or --folds / --receptive-field-study to only evaluate");
     }
-    let patterns: Vec<String> = if args.sequence.is_empty() { config.sequence.clone() } else { args.sequence.clone() };
-    let only = super::labels::selected(&lake, &patterns)?;
-    let source = SourceRef::in_table(table, source_name);
+    let only = super::labels::selected(&lake, &config.sequence)?;
+    let source = config.source();
     let data = train::load_training_data(&lake, &source, &map, only.as_ref())?;
     let examples: Vec<&Example> = data.examples.iter().collect();
     let classes = map.classes.clone();
-    let arch_for = |w: usize| Architecture {
-        width: w,
-        height: data.image.height,
-        filters: filters.clone(),
-        classes: classes.len(),
-        input_range,
-        ..Architecture::default_for(kind, classes.len())
-    };
-    let arch = arch_for(width);
+    let arch_for = |w: usize| config.architecture_with_width(data.image.height, classes.len(), Some(w));
+    let arch = config.architecture(data.image.height, classes.len());
     arch.validate()?;
     if !args.json {
         eprintln!(
@@ -370,10 +232,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     if let Some(k) = folds {
         let mut fold_reports = Vec::new();
         let mut pooled: Vec<TakeFrames> = Vec::new();
-        for index in 0..k {
-            let (tr, held) = train::split(&data.examples, Holdout::Fold { k, index }, options.seed)?;
-            let tr: Vec<&Example> = tr.iter().map(|&i| &data.examples[i]).collect();
-            let held: Vec<&Example> = held.iter().map(|&i| &data.examples[i]).collect();
+        for train::Fold { index, train: tr, held_out: held, .. } in train::k_folds(&data.examples, k, options.seed)? {
             let bar = progress(args.quiet || args.json, options.epochs, &format!("fold {}/{k}", index + 1));
             let t = run_one(arch.clone(), &tr, &held, &TrainOptions { eval_every: options.epochs, ..options.clone() }, &classes, &bar)?;
             bar.finish_and_clear();
@@ -419,7 +278,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
                 last.seconds / options.epochs as f64
             ));
             rows.push(json!({ "width": w, "parameters": a.parameter_count(), "receptive_field": a.receptive_field(), "train_accuracy": last.train_accuracy, "held_out": metrics_json(m), "seconds_per_epoch": last.seconds / options.epochs as f64 }));
-            if w == 3 && w == width {
+            if w == 3 && w == arch.width {
                 study_w3 = Some(t);
             }
         }

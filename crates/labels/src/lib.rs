@@ -3,7 +3,7 @@
 #![deny(missing_docs)]
 
 // Upstream modules under the names the whole workspace uses (see motionlake-features).
-use motionlake_decode::{limits, motion};
+use motionlake_decode::{config, limits, motion};
 use motionlake_features::{features, kinematics};
 use motionlake_lake::lake;
 

@@ -19,9 +19,11 @@
 //! A bad file becomes a `sequences` row with status 'error'; only lake failures stop the run.
 
 mod commit;
+mod config;
 mod staging;
 
 pub use commit::commit;
+pub use config::{IndexConfig, LocalFrameSetting, ScalingSetting};
 
 use std::collections::{BTreeMap, HashSet};
 use std::path::{Path, PathBuf};

@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 // Upstream modules under the names the whole workspace uses (see motionlake-features).
+use motionlake_decode::{config, limits};
 use motionlake_features::features;
 use motionlake_labels::labels;
 use motionlake_lake::lake;

@@ -186,12 +186,7 @@ struct ChannelLayout {
 }
 
 fn lossy(token: &[u8]) -> String {
-    let s = String::from_utf8_lossy(&token[..token.len().min(80)]).into_owned();
-    if token.len() > 80 {
-        format!("{s}…")
-    } else {
-        s
-    }
+    crate::limits::clip_bytes(token, crate::limits::ECHO_CHARS)
 }
 
 fn parse_f64_token(lexer: &Lexer, token: &[u8], offset: usize, what: &str) -> Result<f64, DecodeError> {

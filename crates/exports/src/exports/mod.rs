@@ -38,6 +38,7 @@
 
 pub mod builder;
 pub mod bvh_write;
+pub mod config;
 pub mod graph;
 pub mod morphable;
 pub mod node_map;

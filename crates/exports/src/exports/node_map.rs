@@ -150,7 +150,7 @@ impl NodeMap {
 
     /// Reads a map file.
     pub fn load(path: &Path) -> Result<NodeMap, ExportError> {
-        let text = std::fs::read_to_string(path).map_err(|e| ExportError::Invalid(format!("cannot read node map {}: {e}", path.display())))?;
+        let text = crate::config::read_settings_file(path).map_err(|e| ExportError::Invalid(format!("cannot read node map {}: {e}", path.display())))?;
         NodeMap::parse(&text, &path.display().to_string())
     }
 

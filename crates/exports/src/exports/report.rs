@@ -12,12 +12,14 @@ use std::path::{Path, PathBuf};
 use arrow_array::StringArray;
 
 use crate::labels::eval;
-use crate::labels::plot::{self, Canvas};
-use crate::labels::table::{self, SourceRef};
+use crate::labels::plot;
+use crate::labels::table::{self, SourceRef, LABELS_TABLE};
 use crate::labels::vocab::{LabelMap, DEFAULT_MAP};
 use crate::labels::{LabelError, Segment};
 use crate::lake::read::{self, column, SequenceInfo};
+use crate::lake::schema::SEGMENTS_TABLE;
 use crate::lake::{Lake, LakeError};
+use motionlake_viz::Canvas;
 
 /// The source the auto-labeller writes.
 const AUTO: &str = "auto:contact-v1";
@@ -122,7 +124,7 @@ fn base64(bytes: &[u8]) -> String {
 }
 
 fn png_data_uri(canvas: &Canvas) -> Result<String, ReportError> {
-    let bytes = canvas.png_bytes().map_err(|message| ReportError::Io { path: PathBuf::from("<png>"), message })?;
+    let bytes = canvas.png_bytes().map_err(|e| ReportError::Io { path: PathBuf::from("<png>"), message: e.to_string() })?;
     Ok(format!("data:image/png;base64,{}", base64(&bytes)))
 }
 
@@ -174,17 +176,16 @@ fn error_rows(lake: &Lake) -> Result<Vec<ErrorRow>, ReportError> {
 
 /// Segments of the lake's model output, or else the auto-labels, by take; with the source's name.
 fn primary_segments(lake: &Lake) -> Result<Option<(String, BTreeMap<String, Vec<Segment>>)>, ReportError> {
-    if !lake.table_files("segments")?.is_empty() {
-        let (name, segs) = table::read_source_named(lake, &SourceRef::in_table("segments", "*"))?;
+    if !lake.table_files(SEGMENTS_TABLE)?.is_empty() {
+        let (name, segs) = table::read_source_named(lake, &SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY))?;
         if !segs.is_empty() {
             return Ok(Some((format!("segments ({name})"), segs)));
         }
     }
-    if !lake.table_files("labels")?.is_empty() {
-        if let Ok((name, segs)) = table::read_source_named(lake, &SourceRef::labels(AUTO)) {
-            if !segs.is_empty() {
-                return Ok(Some((format!("labels ({name})"), segs)));
-            }
+    if table::list_sources(lake, LABELS_TABLE)?.contains_key(AUTO) {
+        let (name, segs) = table::read_source_named(lake, &SourceRef::labels(AUTO))?;
+        if !segs.is_empty() {
+            return Ok(Some((format!("labels ({name})"), segs)));
         }
     }
     Ok(None)
@@ -297,8 +298,22 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
     // Motion images with segment strips.
     let map = LabelMap::builtin(DEFAULT_MAP)?;
     h.push_str("<section id=\"takes\"><h2>Takes</h2>\n");
-    let auto = if lake.table_files("labels")?.is_empty() { BTreeMap::new() } else { table::read_source(lake, &SourceRef::labels(AUTO)).unwrap_or_default() };
-    let model = if lake.table_files("segments")?.is_empty() { BTreeMap::new() } else { table::read_source(lake, &SourceRef::in_table("segments", "*")).unwrap_or_default() };
+    // An absent source is "none yet"; a source that is there but cannot be read says why.
+    let mut unreadable = Vec::new();
+    let mut read_present = |present: bool, source: SourceRef| -> BTreeMap<String, Vec<Segment>> {
+        if !present {
+            return BTreeMap::new();
+        }
+        table::read_source(lake, &source).unwrap_or_else(|e| {
+            unreadable.push(format!("{source} could not be read: {e}"));
+            BTreeMap::new()
+        })
+    };
+    let auto = read_present(table::list_sources(lake, LABELS_TABLE)?.contains_key(AUTO), SourceRef::labels(AUTO));
+    let model = read_present(!lake.table_files(SEGMENTS_TABLE)?.is_empty(), SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY));
+    for note in &unreadable {
+        let _ = writeln!(h, "<p class=\"bad\">{}</p>", html_escape(note));
+    }
     let mut candidates: Vec<&SequenceInfo> = sequences.iter().filter(|s| s.ok && s.frame_count > 0).collect();
     // The longest takes that have strips to show first; ties by id so reruns picture the same takes.
     candidates.sort_by(|a, b| {
@@ -338,11 +353,14 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
     let scored = if auto.is_empty() || model.is_empty() {
         None
     } else {
-        eval::evaluate_sources(lake, &SourceRef::labels(AUTO), &SourceRef::in_table("segments", "*"), &map, None).ok()
+        Some(eval::evaluate_sources(lake, &SourceRef::labels(AUTO), &SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY), &map, None))
     };
     match scored {
         None => h.push_str("<p class=\"note\">Needs both auto-labels and a model's segments for the same takes.</p>\n"),
-        Some(report) => {
+        Some(Err(e)) => {
+            let _ = writeln!(h, "<p class=\"bad\">The model's segments could not be scored against the auto-labels: {}</p>", html_escape(&e.to_string()));
+        }
+        Some(Ok(report)) => {
             let m = &report.metrics;
             let title = format!("{} vs {} ({})", report.candidate, report.reference, report.label_map);
             let canvas = plot::confusion_canvas(&m.confusion, &m.classes, &title);
@@ -367,8 +385,11 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
 
     // The motion graph.
     h.push_str("<section id=\"graph\" class=\"graph\"><h2>Motion graph</h2>\n");
-    match input.graph_svg.as_ref().and_then(|p| std::fs::read_to_string(p).ok().map(|s| (p, s))) {
-        Some((p, svg)) => {
+    match input.graph_svg.as_ref().map(|p| (p, std::fs::read_to_string(p))) {
+        Some((p, Err(e))) => {
+            let _ = writeln!(h, "<p class=\"bad\">{} could not be read: {}</p>", html_escape(&p.display().to_string()), html_escape(&e.to_string()));
+        }
+        Some((p, Ok(svg))) => {
             let start = svg.find("<svg").unwrap_or(0);
             let _ = writeln!(h, "<p>From <code>{}</code>.</p>", html_escape(&p.display().to_string()));
             h.push_str(&svg[start..]);

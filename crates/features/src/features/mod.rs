@@ -18,7 +18,8 @@
 //!    ([`canonical_positions`], [`LocalFrame`]), then scaling to 0..=255 ([`Scaling`]) and a
 //!    bicubic resize of the 19 rows to `H` rows ([`resize::Resampler`], default 224), giving a
 //!    [`MotionImage`].
-//! 3. [`render`]: a PNG of an image with coloured label strips and a legend, for people.
+//! 3. [`render`]: a PNG of an image with coloured label strips and a legend, for people, drawn on
+//!    `motionlake_viz`'s [`Canvas`] in its [`PRIMITIVE_COLOURS`] (re-exported here).
 //!
 //! Input: a decoded take (skeleton + motion). Output: [`CanonicalPositions`] (frames × 19 × 3
 //! float32, for the lake's columns) and a [`MotionImage`] (frames × H × 3 bytes, column-major:
@@ -57,5 +58,6 @@ pub use image::{
     ImageScaling, LocalFrame, MotionImage, Scaling, ScalingMode, DEFAULT_HEIGHT,
 };
 pub use profiles::Profile;
-pub use render::{render_png, render_png_with, render_rgb, LabelStrip, RenderOptions, RgbCanvas, PRIMITIVE_COLOURS, UNLABELLED};
+pub use motionlake_viz::{Canvas, PRIMITIVE_COLOURS, UNLABELLED};
+pub use render::{render_png, render_png_with, render_rgb, LabelStrip, RenderOptions};
 pub use resize::Resampler;

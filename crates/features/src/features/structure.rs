@@ -762,10 +762,81 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
         return p;
     }
     let pairs = mirrored_pairs(topo);
+    let (best, nested) = legs_and_arms(skeleton, topo, &pairs, poses, up);
+    let Some((legs, arms, _)) = best else {
+        p.problems.push((
+            CJ::ALL.to_vec(),
+            format!("found {} mirrored limb pair(s); need two (legs and arms) to read the hierarchy", pairs.len()),
+        ));
+        return p;
+    };
+    let hips = if nested { legs.at } else { topo.lca(legs.at, arms.at).unwrap_or(legs.at) };
+    let chest = arms.at;
+    if !nested {
+        p.notes.push(format!("legs ({}, {}) and arms ({}, {}) branch on separate chains", name(legs.a), name(legs.b), name(arms.a), name(arms.b)));
+        p.confidence -= 0.1;
+    }
+    p.set(CJ::Hips, Some(Source::Joint(hips)));
+    p.set(CJ::UpperSpine, Some(Source::Joint(chest)));
+
+    lower_spine(&mut p, skeleton, topo, hips, chest);
+
+    neck_and_head(&mut p, skeleton, topo, chest, arms);
+
+    let leg_limbs = [analyze_limb(skeleton, topo, hips, legs.a, Kind::Leg), analyze_limb(skeleton, topo, hips, legs.b, Kind::Leg)];
+    let arm_limbs = [analyze_limb(skeleton, topo, chest, arms.a, Kind::Arm), analyze_limb(skeleton, topo, chest, arms.b, Kind::Arm)];
+    let leg_ids = [[CJ::LeftKnee, CJ::LeftAnkle, CJ::LeftFoot], [CJ::RightKnee, CJ::RightAnkle, CJ::RightFoot]];
+    let arm_ids = [
+        [CJ::LeftShoulder, CJ::LeftElbow, CJ::LeftWrist, CJ::LeftHand],
+        [CJ::RightShoulder, CJ::RightElbow, CJ::RightWrist, CJ::RightHand],
+    ];
+    // Limb problems are attributed to the limb's joints (re-labelled below if sides swap).
+    // Legs' role 0 (thigh) is not canonical: leg ids are knee, ankle, foot for roles 1, 2, 3.
+    for (l, ids) in leg_limbs.iter().zip(&leg_ids) {
+        for (roles, msg) in &l.problems {
+            p.problems.push((roles.iter().filter(|&&r| r > 0).map(|&r| ids[r - 1]).collect(), msg.clone()));
+        }
+    }
+    for (l, ids) in arm_limbs.iter().zip(&arm_ids) {
+        for (roles, msg) in &l.problems {
+            p.problems.push((roles.iter().map(|&r| ids[r]).collect(), msg.clone()));
+        }
+    }
+
+    let (legs_swapped, arms_swapped) = sides(&mut p, topo, poses, up, hips, &leg_limbs, &arm_limbs);
+    let legs_order = if legs_swapped == Some(true) { [1, 0] } else { [0, 1] };
+    let arms_order = if arms_swapped == Some(true) { [1, 0] } else { [0, 1] };
+    for (slot, &li) in legs_order.iter().enumerate() {
+        for (r, id) in leg_ids[slot].iter().enumerate() {
+            p.set(*id, leg_limbs[li].roles[r + 1]);
+        }
+    }
+    for (slot, &ai) in arms_order.iter().enumerate() {
+        for (r, id) in arm_ids[slot].iter().enumerate() {
+            p.set(*id, arm_limbs[ai].roles[r]);
+        }
+    }
+    // Problems were recorded against the limbs' a/b order; re-label them to the chosen sides.
+    if legs_swapped == Some(true) || arms_swapped == Some(true) {
+        for c in p.problems.iter_mut().flat_map(|(js, _)| js.iter_mut()) {
+            let is_leg = matches!(c, CJ::LeftKnee | CJ::RightKnee | CJ::LeftAnkle | CJ::RightAnkle | CJ::LeftFoot | CJ::RightFoot);
+            let is_arm = c.side().is_some() && !is_leg;
+            if (is_leg && legs_swapped == Some(true)) || (is_arm && arms_swapped == Some(true)) {
+                *c = c.mirror();
+            }
+        }
+    }
+    p
+}
+
+/// The heuristic's first phase: which mirrored pair is the legs and which the arms, and whether
+/// the arms' pair sits inside a leg joint's third branch (`nested`: hips → spine → chest → arms)
+/// rather than on a sibling branch.
+fn legs_and_arms(skeleton: &Skeleton, topo: &Topology, pairs: &[Pair], poses: &[(&str, &[Affine3A])], up: Vec3) -> (Option<(Pair, Pair, f64)>, bool) {
     // Legs contain the arms' pair in their joint's third branch (hips → spine → chest → arms).
     let mut best: Option<(Pair, Pair, f64)> = None;
-    for legs in &pairs {
-        for arms in &pairs {
+    for legs in pairs {
+        for arms in pairs {
             if legs.at == arms.at || !topo.is_ancestor_or_self(legs.at, arms.at) {
                 continue;
             }
@@ -783,8 +854,8 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
     if best.is_none() {
         // Legs and arms on sibling branches (Hips → Pelvis → legs, Hips → Spine → arms): tell
         // them apart by limb words, then height in a pose, then length.
-        for x in &pairs {
-            for y in &pairs {
+        for x in pairs {
+            for y in pairs {
                 let inside = |p: &Pair, j: usize| topo.is_ancestor_or_self(p.a, j) || topo.is_ancestor_or_self(p.b, j);
                 if x.at >= y.at || inside(x, y.at) || inside(y, x.at) || topo.is_ancestor_or_self(x.at, y.at) || topo.is_ancestor_or_self(y.at, x.at) {
                     continue;
@@ -818,23 +889,13 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
             }
         }
     }
-    let Some((legs, arms, _)) = best else {
-        p.problems.push((
-            CJ::ALL.to_vec(),
-            format!("found {} mirrored limb pair(s); need two (legs and arms) to read the hierarchy", pairs.len()),
-        ));
-        return p;
-    };
-    let hips = if nested { legs.at } else { topo.lca(legs.at, arms.at).unwrap_or(legs.at) };
-    let chest = arms.at;
-    if !nested {
-        p.notes.push(format!("legs ({}, {}) and arms ({}, {}) branch on separate chains", name(legs.a), name(legs.b), name(arms.a), name(arms.b)));
-        p.confidence -= 0.1;
-    }
-    p.set(CJ::Hips, Some(Source::Joint(hips)));
-    p.set(CJ::UpperSpine, Some(Source::Joint(chest)));
+    (best, nested)
+}
 
-    // Lower spine: the joint about halfway along the rest path hips → chest.
+/// The lower spine: the joint about halfway along the rest path hips → chest, else a point
+/// halfway between them.
+fn lower_spine(p: &mut Partial, skeleton: &Skeleton, topo: &Topology, hips: usize, chest: usize) {
+    let name = |i: usize| skeleton.joints[i].name.as_str();
     let spine = topo.path_down(hips, chest);
     let total: f64 = spine.iter().map(|&j| topo.off_len[j]).sum();
     let mut acc = 0.0;
@@ -864,8 +925,11 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
         }
         None => p.problems.push((vec![CJ::LowerSpine], format!("no spine between the hips {} and the chest {}", name(hips), name(chest)))),
     }
+}
 
-    // Neck and head: the chest's longest branch that is not an arm.
+/// Neck and head: the chest's longest branch that is not an arm.
+fn neck_and_head(p: &mut Partial, skeleton: &Skeleton, topo: &Topology, chest: usize, arms: Pair) {
+    let name = |i: usize| skeleton.joints[i].name.as_str();
     let neck_root = topo.children[chest].iter().copied().filter(|&c| c != arms.a && c != arms.b).max_by(|&x, &y| topo.limb_len(x).total_cmp(&topo.limb_len(y)));
     match neck_root {
         None => {
@@ -898,35 +962,19 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
             }
         }
     }
+}
 
-    let leg_limbs = [analyze_limb(skeleton, topo, hips, legs.a, Kind::Leg), analyze_limb(skeleton, topo, hips, legs.b, Kind::Leg)];
-    let arm_limbs = [analyze_limb(skeleton, topo, chest, arms.a, Kind::Arm), analyze_limb(skeleton, topo, chest, arms.b, Kind::Arm)];
-    let leg_ids = [[CJ::LeftKnee, CJ::LeftAnkle, CJ::LeftFoot], [CJ::RightKnee, CJ::RightAnkle, CJ::RightFoot]];
-    let arm_ids = [
-        [CJ::LeftShoulder, CJ::LeftElbow, CJ::LeftWrist, CJ::LeftHand],
-        [CJ::RightShoulder, CJ::RightElbow, CJ::RightWrist, CJ::RightHand],
-    ];
-    // Limb problems are attributed to the limb's joints (re-labelled below if sides swap).
-    // Legs' role 0 (thigh) is not canonical: leg ids are knee, ankle, foot for roles 1, 2, 3.
-    for (l, ids) in leg_limbs.iter().zip(&leg_ids) {
-        for (roles, msg) in &l.problems {
-            p.problems.push((roles.iter().filter(|&&r| r > 0).map(|&r| ids[r - 1]).collect(), msg.clone()));
-        }
-    }
-    for (l, ids) in arm_limbs.iter().zip(&arm_ids) {
-        for (roles, msg) in &l.problems {
-            p.problems.push((roles.iter().map(|&r| ids[r]).collect(), msg.clone()));
-        }
-    }
-
-    // Sides: names where both limbs of a pair say opposite sides, else geometry.
+/// Which limb of each pair is the left one: `Some(true)` when the file's second limb is; from side
+/// words in the names where both limbs of a pair say opposite sides, else from the geometry of a
+/// pose; `None` when neither decides.
+fn sides(p: &mut Partial, topo: &Topology, poses: &[(&str, &[Affine3A])], up: Vec3, hips: usize, leg_limbs: &[Limb; 2], arm_limbs: &[Limb; 2]) -> (Option<bool>, Option<bool>) {
     let by_names = |pair: &[Limb; 2]| match (pair[0].name_side, pair[1].name_side) {
         (Some(Side::Left), Some(Side::Right)) => Some(false),
         (Some(Side::Right), Some(Side::Left)) => Some(true),
         _ => None,
     };
-    let mut legs_swapped = by_names(&leg_limbs);
-    let mut arms_swapped = by_names(&arm_limbs);
+    let mut legs_swapped = by_names(leg_limbs);
+    let mut arms_swapped = by_names(arm_limbs);
     let named = legs_swapped.is_some() && arms_swapped.is_some();
     if legs_swapped.is_none() || arms_swapped.is_none() {
         let get = |l: &Limb, i: usize| l.roles[i];
@@ -981,27 +1029,5 @@ fn heuristic(skeleton: &Skeleton, topo: &Topology, poses: &[(&str, &[Affine3A])]
     } else {
         p.notes.push("sides from side words in the joint names".into());
     }
-    let legs_order = if legs_swapped == Some(true) { [1, 0] } else { [0, 1] };
-    let arms_order = if arms_swapped == Some(true) { [1, 0] } else { [0, 1] };
-    for (slot, &li) in legs_order.iter().enumerate() {
-        for (r, id) in leg_ids[slot].iter().enumerate() {
-            p.set(*id, leg_limbs[li].roles[r + 1]);
-        }
-    }
-    for (slot, &ai) in arms_order.iter().enumerate() {
-        for (r, id) in arm_ids[slot].iter().enumerate() {
-            p.set(*id, arm_limbs[ai].roles[r]);
-        }
-    }
-    // Problems were recorded against the limbs' a/b order; re-label them to the chosen sides.
-    if legs_swapped == Some(true) || arms_swapped == Some(true) {
-        for c in p.problems.iter_mut().flat_map(|(js, _)| js.iter_mut()) {
-            let is_leg = matches!(c, CJ::LeftKnee | CJ::RightKnee | CJ::LeftAnkle | CJ::RightAnkle | CJ::LeftFoot | CJ::RightFoot);
-            let is_arm = c.side().is_some() && !is_leg;
-            if (is_leg && legs_swapped == Some(true)) || (is_arm && arms_swapped == Some(true)) {
-                *c = c.mirror();
-            }
-        }
-    }
-    p
+    (legs_swapped, arms_swapped)
 }

@@ -13,17 +13,27 @@
 //! | `annotator` | no | who labelled it |
 //! | `confidence` | no | 0..=1 |
 //!
-//! - **CSV**: a header line, comma-separated, RFC 4180 quoting (`"a, b"`, `""` for a quote).
+//! - **CSV**: a header line, comma-separated, RFC 4180 quoting (`"a, b"`, `""` for a quote;
+//!   a quoted field may span lines), read with the `csv` crate. A UTF-8 BOM and blank lines are
+//!   skipped; a record with more or fewer fields than the header, or a quote that is never
+//!   closed, rejects the file.
 //! - **JSON**: an array of objects, or `{"segments": [...]}`; numbers or numeric strings.
 //! - **Parquet**: columns of utf8 or integer/float types.
 //!
 //! Output: [`LabelRow`]s with source `import:<file name>`. A file is rejected as a whole, with
-//! every problem listed by row number (1-based data rows: CSV lines after the header, JSON array
-//! index + 1, Parquet row + 1), when a take is unknown, a range is empty or outside its take,
-//! two segments of one take overlap, or a primitive is unknown to the label map. Gaps are fine:
-//! they mean unlabelled.
+//! every problem listed by row number, when a take is unknown, a range is empty or outside its
+//! take, two segments of one take overlap, or a primitive is unknown to the label map. Gaps are
+//! fine: they mean unlabelled.
+//!
+//! What a **row** number is (in problems, [`Record::row`] and the `source_row` column):
+//! - CSV: the 1-based **file line where the record starts**, so the header is line 1 and the
+//!   first record usually row 2. Blank lines and quoted fields that span lines are counted, so
+//!   the number is the line an editor shows.
+//! - JSON: the array index + 1.
+//! - Parquet: the row + 1.
 
 use std::collections::{BTreeMap, HashMap};
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, Float32Array, Float64Array, Int16Array, Int32Array, Int64Array, Int8Array, LargeStringArray, StringArray, UInt16Array, UInt32Array, UInt64Array, UInt8Array};
@@ -50,10 +60,11 @@ pub enum Value {
     Null,
 }
 
-/// One data row of an annotation file: its 1-based row number and its cells by column name.
+/// One data row of an annotation file: its row number and its cells by column name.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Record {
-    /// 1-based data row.
+    /// Where the row is in its file (see the module docs): CSV, the 1-based file line where the
+    /// record starts; JSON, the array index + 1; Parquet, the row + 1.
     pub row: usize,
     /// Column name → value.
     pub fields: BTreeMap<String, Value>,
@@ -90,84 +101,80 @@ pub fn read_records(path: &Path) -> Result<Vec<Record>, LabelError> {
     }
 }
 
-/// Parses CSV with a header line (RFC 4180 quoting). Errors carry the 1-based data row.
+/// Appended to the CSV text so that an unclosed quote can be told from a closed one: csv reads
+/// an unclosed quoted field to the end of its input without an error, so a record that starts in
+/// the file and runs to the end of `text + SENTINEL` swallowed the sentinel's `"` (a closed file
+/// ends with the sentinel's own one-field record instead, which is dropped).
+const CSV_SENTINEL: &[u8] = b"\n\"";
+
+/// Parses CSV with a header line (RFC 4180 quoting, via the `csv` crate).
+///
+/// Each [`Record::row`] is the 1-based file line where the record starts (the header is line 1),
+/// counted from csv's [`csv::Position::line`], so it stays right after blank lines and after
+/// records whose quoted fields span several lines. Errors carry that line too.
 pub fn parse_csv(text: &str) -> Result<Vec<Record>, (Option<usize>, String)> {
     let text = text.strip_prefix('\u{feff}').unwrap_or(text);
-    let lines = split_csv(text)?;
-    let mut it = lines.into_iter().filter(|(_, cells)| !(cells.len() == 1 && cells[0].trim().is_empty()));
-    let Some((_, header)) = it.next() else { return Err((None, "the file is empty (no header line)".into())) };
-    let header: Vec<String> = header.into_iter().map(|h| h.trim().to_string()).collect();
-    if let Some(dup) = header.iter().enumerate().find(|(i, h)| header[..*i].contains(h)).map(|(_, h)| h) {
-        return Err((None, format!("column '{}' appears twice in the header", echo(dup))));
-    }
+    let input_len = text.len() + CSV_SENTINEL.len();
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        // Field counts are checked here, so a ragged row gets this module's message and line.
+        .flexible(true)
+        .from_reader(text.as_bytes().chain(CSV_SENTINEL));
+    let mut header: Option<Vec<String>> = None;
     let mut out = Vec::new();
-    for (row, (_, cells)) in it.enumerate() {
-        let row = row + 1;
+    let mut cells = csv::StringRecord::new();
+    loop {
+        let before = reader.position().clone();
+        let more = reader.read_record(&mut cells).map_err(|e| (e.position().map(|p| record_start(text, p).1), format!("not valid CSV: {e}")))?;
+        if !more {
+            break;
+        }
+        // csv gives a record the reader's position before it, i.e. `before`.
+        let (start, line) = record_start(text, cells.position().unwrap_or(&before));
+        if start >= text.len() {
+            // The sentinel's own record: every quote in the file was closed.
+            break;
+        }
+        if reader.position().byte() >= input_len as u64 {
+            return Err((Some(line), "a quoted field is not closed (the record runs to the end of the file)".into()));
+        }
+        if cells.len() == 1 && cells[0].trim().is_empty() {
+            continue;
+        }
+        let Some(header) = &header else {
+            let names: Vec<String> = cells.iter().map(|h| h.trim().to_string()).collect();
+            if let Some(dup) = names.iter().enumerate().find(|(i, h)| names[..*i].contains(h)).map(|(_, h)| h) {
+                return Err((None, format!("column '{}' appears twice in the header", echo(dup))));
+            }
+            header = Some(names);
+            continue;
+        };
         if cells.len() != header.len() {
-            return Err((Some(row), format!("{} fields, but the header has {}", cells.len(), header.len())));
+            return Err((Some(line), format!("{} fields, but the header has {}", cells.len(), header.len())));
         }
         let fields = header
             .iter()
-            .zip(cells)
-            .map(|(h, c)| (h.clone(), if c.trim().is_empty() { Value::Null } else { Value::Text(c) }))
+            .zip(cells.iter())
+            .map(|(h, c)| (h.clone(), if c.trim().is_empty() { Value::Null } else { Value::Text(c.to_string()) }))
             .collect();
-        out.push(Record { row, fields });
+        out.push(Record { row: line, fields });
+    }
+    if header.is_none() {
+        return Err((None, "the file is empty (no header line)".into()));
     }
     Ok(out)
 }
 
-/// A CSV record: its first line number and its fields.
-type CsvRecord = (usize, Vec<String>);
-
-/// Splits CSV text into records of fields, honouring quotes (which may span lines).
-fn split_csv(text: &str) -> Result<Vec<CsvRecord>, (Option<usize>, String)> {
-    let mut records = Vec::new();
-    let mut fields = Vec::new();
-    let mut field = String::new();
-    let mut quoted = false;
-    let mut chars = text.chars().peekable();
-    let mut line = 1usize;
-    let mut record_line = 1usize;
-    while let Some(c) = chars.next() {
-        if quoted {
-            match c {
-                '"' if chars.peek() == Some(&'"') => {
-                    chars.next();
-                    field.push('"');
-                }
-                '"' => quoted = false,
-                '\n' => {
-                    line += 1;
-                    field.push(c);
-                }
-                _ => field.push(c),
-            }
-            continue;
-        }
-        match c {
-            '"' if field.trim().is_empty() => {
-                field.clear();
-                quoted = true;
-            }
-            ',' => fields.push(std::mem::take(&mut field)),
-            '\r' => {}
-            '\n' => {
-                fields.push(std::mem::take(&mut field));
-                records.push((record_line, std::mem::take(&mut fields)));
-                line += 1;
-                record_line = line;
-            }
-            _ => field.push(c),
-        }
-    }
-    if quoted {
-        return Err((None, format!("line {record_line}: a quoted field is not closed")));
-    }
-    if !field.is_empty() || !fields.is_empty() {
-        fields.push(field);
-        records.push((record_line, fields));
-    }
-    Ok(records)
+/// Where a CSV record really starts: its byte offset in `text` and its 1-based file line.
+///
+/// csv positions a record where the previous one ended, before the blank lines (and the `\n` of
+/// a `\r\n`) it skips, so those are stepped over here and their newlines added to the line.
+fn record_start(text: &str, pos: &csv::Position) -> (usize, usize) {
+    let from = usize::try_from(pos.byte()).unwrap_or(usize::MAX).min(text.len());
+    let skipped = &text.as_bytes()[from..];
+    let skipped = &skipped[..skipped.iter().take_while(|b| matches!(b, b'\r' | b'\n')).count()];
+    let newlines = skipped.iter().filter(|&&b| b == b'\n').count();
+    (from + skipped.len(), usize::try_from(pos.line()).unwrap_or(usize::MAX).saturating_add(newlines))
 }
 
 /// Parses a JSON array of objects, or an object with a `segments` array.
@@ -201,9 +208,12 @@ pub fn parse_json(text: &str) -> Result<Vec<Record>, (Option<usize>, String)> {
 }
 
 fn read_parquet(path: &Path) -> Result<Vec<Record>, LabelError> {
-    let file = std::fs::File::open(path).map_err(|e| io(path, e))?;
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
+    let reader = crate::lake::open_parquet(path)
+        .map_err(|e| match e {
+            crate::lake::LakeError::Io { source, .. } => io(path, source),
+            other => bad_file(path, None, format!("not a readable Parquet file: {other}")),
+        })?
+        .build()
         .map_err(|e| bad_file(path, None, format!("not a readable Parquet file: {e}")))?;
     let mut out = Vec::new();
     for batch in reader {
@@ -248,7 +258,7 @@ fn numbers(col: &dyn Array) -> Option<Vec<Option<f64>>> {
 /// A problem with one row (or the file, `row: None`).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
 pub struct Problem {
-    /// 1-based data row.
+    /// The row at fault, numbered as [`Record::row`] (CSV: its file line).
     pub row: Option<usize>,
     /// What is wrong.
     pub message: String,
@@ -532,6 +542,28 @@ pub fn rejected_message(path: &Path, problems: &[Problem]) -> String {
 mod tests {
     use super::*;
 
+    /// One good take, `a.bvh`, of 100 frames.
+    fn one_take() -> Vec<SequenceInfo> {
+        vec![SequenceInfo {
+            sequence_id: "id-a".into(),
+            source_path: "corpus/a.bvh".into(),
+            clip: String::new(),
+            format: "bvh".into(),
+            ok: true,
+            frame_count: 100,
+            fps: 30.0,
+            skeleton_id: "sk".into(),
+            content_hash: String::new(),
+            leg_length: None,
+        }]
+    }
+
+    fn write_csv(dir: &tempfile::TempDir, text: &str) -> PathBuf {
+        let path = dir.path().join("segments.csv");
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
     #[test]
     fn csv_quotes_commas_crlf_and_blank_lines() {
         let text = "source_path,primitive,start_frame,end_frame,annotator\r\n\"a, b.bvh\",left_step,0,10,\"say \"\"hi\"\"\"\r\n\r\nc.bvh,none,10,20,\n";
@@ -540,10 +572,84 @@ mod tests {
         assert_eq!(r[0].fields["source_path"], Value::Text("a, b.bvh".into()));
         assert_eq!(r[0].fields["annotator"], Value::Text("say \"hi\"".into()));
         assert_eq!(r[1].fields["annotator"], Value::Null);
-        assert_eq!(r[1].row, 2);
+        // Rows are file lines: the header is line 1, line 3 is blank.
+        assert_eq!((r[0].row, r[1].row), (2, 4));
         let e = parse_csv("a,b\n1,2,3\n").unwrap_err();
-        assert_eq!(e.0, Some(1));
+        assert_eq!(e.0, Some(2));
         assert!(parse_csv("a,b\n\"open,2\n").is_err());
+    }
+
+    #[test]
+    fn csv_quoted_commas_doubled_quotes_bom_and_newlines_parse_to_their_values() {
+        let text = "\u{feff}sequence_id,primitive,notes,annotator\n\"x, y\",\"left_step\",\"a \"\"b\"\", c\",\"\"\"\"\nz,none,\"two\r\nlines\",\"\"\n";
+        let r = parse_csv(text).unwrap();
+        assert_eq!(r.len(), 2);
+        assert_eq!(r[0].fields["sequence_id"], Value::Text("x, y".into()), "the BOM is not part of the first column's name");
+        assert_eq!(r[0].fields["primitive"], Value::Text("left_step".into()));
+        assert_eq!(r[0].fields["notes"], Value::Text("a \"b\", c".into()));
+        assert_eq!(r[0].fields["annotator"], Value::Text("\"".into()));
+        assert_eq!(r[1].fields["notes"], Value::Text("two\r\nlines".into()));
+        assert_eq!(r[1].fields["annotator"], Value::Null);
+        assert_eq!((r[0].row, r[1].row), (2, 3));
+        // A closed quote as the very last byte (no final newline) is fine.
+        let r = parse_csv("a,b\n1,\"x\"").unwrap();
+        assert_eq!((r.len(), r[0].row, &r[0].fields["b"]), (1, 2, &Value::Text("x".into())));
+        // No header at all, and a header alone.
+        assert_eq!(parse_csv("\n \n").unwrap_err().0, None);
+        assert!(parse_csv("a,b\n").unwrap().is_empty());
+    }
+
+    #[test]
+    fn csv_problem_names_the_file_line_after_a_record_with_a_quoted_newline() {
+        // Record 1 is line 2, record 2 spans lines 3–4, record 3 starts on line 5; after a blank
+        // line 6, record 4 is line 7.
+        let text = "source_path,primitive,start_frame,end_frame,annotator\n\
+                    a.bvh,left_step,0,10,jd\n\
+                    a.bvh,right_step,10,20,\"two\n\
+                    lines\"\n\
+                    a.bvh,moonwalk,20,30,jd\n\
+                    \n\
+                    a.bvh,left_step,30,40,jd\n";
+        let dir = tempfile::tempdir().unwrap();
+        let path = write_csv(&dir, text);
+        let records = read_records(&path).unwrap();
+        assert_eq!(records.iter().map(|r| r.row).collect::<Vec<_>>(), [2, 3, 5, 7]);
+        let sequences = one_take();
+        let map = LabelMap::builtin("mixed-10").unwrap();
+        let problems = check_records(&records, &TakeIndex::new(&sequences), &map, "import:segments.csv", "run").unwrap_err();
+        assert_eq!(problems.len(), 1, "{problems:?}");
+        assert_eq!(problems[0].row, Some(5));
+        assert!(problems[0].message.starts_with("unknown primitive 'moonwalk'"), "{}", problems[0].message);
+        let msg = rejected_message(&path, &problems);
+        assert!(msg.contains("segments.csv row 5: unknown primitive 'moonwalk'"), "{msg}");
+        // A clean file's rows keep their lines as source_row.
+        let clean = text.replace("moonwalk", "right_step");
+        let rows = check_records(&parse_csv(&clean).unwrap(), &TakeIndex::new(&sequences), &map, "s", "run").unwrap();
+        assert_eq!(rows.iter().map(|r| r.source_row).collect::<Vec<_>>(), [Some(2), Some(3), Some(5), Some(7)]);
+    }
+
+    #[test]
+    fn csv_unclosed_quote_is_an_error_naming_the_line_where_its_record_starts() {
+        let e = parse_csv("a,b\n1,2\n\n3,\"open\n4,5\n").unwrap_err();
+        assert_eq!(e.0, Some(4), "{e:?}");
+        assert!(e.1.contains("quoted field is not closed"), "{e:?}");
+        // After a record with a quoted newline, and with the file ending on a doubled quote.
+        let e = parse_csv("a,b\n1,\"x\ny\"\n2,\"z\"\"").unwrap_err();
+        assert_eq!(e, (Some(4), "a quoted field is not closed (the record runs to the end of the file)".to_string()));
+        let dir = tempfile::tempdir().unwrap();
+        let err = read_records(&write_csv(&dir, "a,b\n1,\"open\n")).unwrap_err();
+        assert!(err.to_string().ends_with("segments.csv row 2: a quoted field is not closed (the record runs to the end of the file)"), "{err}");
+    }
+
+    #[test]
+    fn csv_ragged_row_is_an_error_naming_its_line() {
+        let e = parse_csv("a,b\n1,\"x\ny\"\n\n1,2,3\n").unwrap_err();
+        assert_eq!(e, (Some(5), "3 fields, but the header has 2".to_string()));
+        let e = parse_csv("a,b,c\n1,2,3\r\n4,5\r\n").unwrap_err();
+        assert_eq!(e, (Some(3), "2 fields, but the header has 3".to_string()));
+        let dir = tempfile::tempdir().unwrap();
+        let err = read_records(&write_csv(&dir, "a,b\n1\n")).unwrap_err();
+        assert!(err.to_string().ends_with("segments.csv row 2: 1 fields, but the header has 2"), "{err}");
     }
 
     #[test]

@@ -103,7 +103,8 @@ pub enum LabelError {
     Import {
         /// The annotation file.
         file: PathBuf,
-        /// 1-based data row (CSV: not counting the header line), when one row is at fault.
+        /// The row at fault, when one is: for CSV the file line where the record starts (the
+        /// header is line 1), for JSON the array index + 1, for Parquet the row + 1.
         row: Option<usize>,
         /// What is wrong.
         message: String,

@@ -2,150 +2,18 @@
 //! matrices (as thesis Fig. 5.2).
 //!
 //! The motion image and its strips are drawn by [`crate::features::render_rgb`]; this module adds
-//! curve panels below it and draws confusion matrices, with its own 5×7 font (the render
-//! module's is private and lacks `%`, `:` and brackets). Output is 8-bit RGB PNG.
+//! curve panels below it and draws confusion matrices and line charts. The canvas, its 5×7 font and
+//! the PNG encoder are `motionlake_viz`'s ([`Canvas`], re-exported here); output is 8-bit RGB PNG.
 
-use std::path::Path;
-
-use crate::features::{render_rgb, LabelStrip, MotionImage, RenderOptions, RgbCanvas};
+use crate::features::{render_rgb, LabelStrip, MotionImage, RenderOptions};
 use crate::lake::read::{self, SequenceInfo};
 use crate::lake::Lake;
+
+pub use motionlake_viz::{text_width, Canvas, CHAR_H, CHAR_W};
 
 use super::contact::{ContactAnalysis, ContactParams};
 use super::vocab::{LabelMap, Target};
 use super::{primitive_per_frame, LabelError, Segment};
-
-/// An RGB drawing surface (row-major, 3 bytes per pixel, white when new).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Canvas {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// `height × width × 3` bytes.
-    pub data: Vec<u8>,
-}
-
-/// Horizontal advance of one character of the built-in font, in pixels.
-pub const CHAR_W: usize = 6;
-/// Height of the built-in font, in pixels.
-pub const CHAR_H: usize = 7;
-
-impl Canvas {
-    /// A white canvas.
-    pub fn new(width: usize, height: usize) -> Canvas {
-        Canvas { width, height, data: vec![255; width * height * 3] }
-    }
-
-    /// Takes over a canvas drawn by `features::render`.
-    pub fn from_rgb(c: RgbCanvas) -> Canvas {
-        Canvas { width: c.width, height: c.height, data: c.data }
-    }
-
-    /// Adds `rows` white rows at the bottom (and widens to at least `min_width`).
-    pub fn extend(&mut self, rows: usize, min_width: usize) {
-        let width = self.width.max(min_width);
-        if width != self.width {
-            let mut data = vec![255; width * self.height * 3];
-            for y in 0..self.height {
-                let src = &self.data[y * self.width * 3..(y + 1) * self.width * 3];
-                data[y * width * 3..y * width * 3 + src.len()].copy_from_slice(src);
-            }
-            self.data = data;
-            self.width = width;
-        }
-        self.data.resize((self.height + rows) * self.width * 3, 255);
-        self.height += rows;
-    }
-
-    /// Sets one pixel; outside the canvas is ignored.
-    pub fn put(&mut self, x: usize, y: usize, c: [u8; 3]) {
-        if x < self.width && y < self.height {
-            let i = (y * self.width + x) * 3;
-            self.data[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    /// The pixel at (x, y).
-    pub fn pixel(&self, x: usize, y: usize) -> Option<[u8; 3]> {
-        (x < self.width && y < self.height).then(|| {
-            let i = (y * self.width + x) * 3;
-            [self.data[i], self.data[i + 1], self.data[i + 2]]
-        })
-    }
-
-    /// Fills a rectangle.
-    pub fn fill(&mut self, x: usize, y: usize, w: usize, h: usize, c: [u8; 3]) {
-        for yy in y..(y + h).min(self.height) {
-            for xx in x..(x + w).min(self.width) {
-                self.put(xx, yy, c);
-            }
-        }
-    }
-
-    /// A 1 px line (Bresenham).
-    pub fn line(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: [u8; 3]) {
-        let (dx, dy) = ((x1 - x0).abs(), -(y1 - y0).abs());
-        let (sx, sy) = (if x0 < x1 { 1 } else { -1 }, if y0 < y1 { 1 } else { -1 });
-        let (mut x, mut y, mut err) = (x0, y0, dx + dy);
-        loop {
-            if x >= 0 && y >= 0 {
-                self.put(x as usize, y as usize, c);
-            }
-            if x == x1 && y == y1 {
-                break;
-            }
-            let e2 = 2 * err;
-            if e2 >= dy {
-                err += dy;
-                x += sx;
-            }
-            if e2 <= dx {
-                err += dx;
-                y += sy;
-            }
-        }
-    }
-
-    /// Text in the built-in 5×7 font, top-left at (x, y).
-    pub fn text(&mut self, x: usize, y: usize, s: &str, c: [u8; 3]) {
-        for (k, ch) in s.chars().enumerate() {
-            for (row, bits) in crate::features::render::glyph(ch).iter().enumerate() {
-                for col in 0..5 {
-                    if bits & (0x10 >> col) != 0 {
-                        self.put(x + k * CHAR_W + col, y + row, c);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Writes the canvas as an 8-bit RGB PNG.
-    pub fn write_png(&self, path: &Path) -> Result<(), LabelError> {
-        let io = |e: String| LabelError::Io { path: path.to_path_buf(), message: e };
-        let bytes = self.png_bytes().map_err(io)?;
-        std::fs::write(path, bytes).map_err(|e| io(e.to_string()))
-    }
-
-    /// The canvas encoded as an 8-bit RGB PNG in memory.
-    pub fn png_bytes(&self) -> Result<Vec<u8>, String> {
-        let w = u32::try_from(self.width).map_err(|_| "image too wide".to_string())?;
-        let h = u32::try_from(self.height).map_err(|_| "image too tall".to_string())?;
-        let mut out = Vec::new();
-        let mut encoder = png::Encoder::new(&mut out, w.max(1), h.max(1));
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().map_err(|e| e.to_string())?;
-        writer.write_image_data(&self.data).map_err(|e| e.to_string())?;
-        writer.finish().map_err(|e| e.to_string())?;
-        Ok(out)
-    }
-}
-
-/// Width in pixels of `s` in the built-in font.
-pub fn text_width(s: &str) -> usize {
-    s.chars().count() * CHAR_W
-}
 
 /// One line of a [`Panel`]: a value per frame.
 #[derive(Debug, Clone, PartialEq)]
@@ -185,15 +53,7 @@ pub fn take_canvas(
     px_per_frame: usize,
 ) -> Result<Canvas, LabelError> {
     let options = RenderOptions { px_per_frame: px_per_frame.max(1), strip_height: STRIP_H };
-    // Strip names are drawn here, in this module's font, which has the ':' of source names.
-    let unnamed: Vec<LabelStrip> = strips.iter().map(|s| LabelStrip { name: String::new(), per_frame: s.per_frame.clone() }).collect();
-    let rgb = render_rgb(image, &unnamed, legend, &options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))?;
-    let mut canvas = Canvas::from_rgb(rgb);
-    for (i, strip) in strips.iter().enumerate() {
-        let y = image.height + 2 + i * (STRIP_H + 2) + (STRIP_H - CHAR_H) / 2;
-        canvas.fill(0, y - 1, text_width(&strip.name) + 3, CHAR_H + 2, [255, 255, 255]);
-        canvas.text(2, y, &strip.name, [0, 0, 0]);
-    }
+    let mut canvas = render_rgb(image, strips, legend, &options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))?;
     let px = options.px_per_frame;
     let plot_w = image.frames * px;
     for panel in panels {
@@ -339,6 +199,15 @@ pub fn class_strip(name: &str, segments: &[Segment], frames: usize, map: &LabelM
     LabelStrip { name: name.to_string(), per_frame }
 }
 
+/// The `motionlake render` picture: a motion image with one strip per label source, every frame
+/// coloured by its primitive's class under `map` ([`class_strip`]: the map's `[colours]`, else
+/// the primitive palette, else a fallback), grey where unlabelled, ignored or unknown to the map;
+/// the legend is the map's classes ([`LabelMap::legend`]).
+pub fn label_picture(image: &MotionImage, sources: &[(String, Vec<Segment>)], map: &LabelMap, options: &RenderOptions) -> Result<Canvas, LabelError> {
+    let strips: Vec<LabelStrip> = sources.iter().map(|(name, segs)| class_strip(name, segs, image.frames, map)).collect();
+    render_rgb(image, &strips, &map.legend(), options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))
+}
+
 /// A picture of one take: the motion image, one strip per label source (classes of `map`), and
 /// with `analysis` the two contact strips and panels of foot height, foot speed, root speed and
 /// heading with the thresholds of `params` as dashed guides.
@@ -414,15 +283,29 @@ mod tests {
     use super::*;
 
     #[test]
-    fn glyphs_fit_and_differ() {
-        let chars = "abcdefghijklmnopqrstuvwxyz0123456789_-.,:%/()[]+=@<>'* ";
-        for ch in chars.chars() {
-            assert!(crate::features::render::glyph(ch).iter().all(|r| *r < 0x20), "{ch}");
-        }
-        let mut seen: Vec<[u8; 7]> = chars.chars().map(crate::features::render::glyph).collect();
-        seen.sort();
-        seen.dedup();
-        assert_eq!(seen.len(), chars.chars().count(), "two characters share a glyph");
+    fn label_picture_colours_strips_through_the_map() {
+        // A map file with a primitive of its own (`jump`, class `hop`) and a colour for a
+        // built-in class: both strips take the map's colours, not the palette's or grey.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("mine.toml");
+        let toml = "name = \"mine\"\ndescription = \"d\"\nclasses = [\"none\", \"left_step\", \"hop\"]\n\
+                    [primitives]\nnone = \"none\"\nleft_step = \"left_step\"\njump = \"hop\"\n\
+                    [colours]\nhop = [1, 2, 3]\nleft_step = [9, 8, 7]\n";
+        std::fs::write(&path, toml).unwrap();
+        let map = LabelMap::load(path.to_str().unwrap()).unwrap();
+        let image = MotionImage { height: 4, frames: 40, pixels: vec![0; 40 * 4 * 3] };
+        let segs = vec![Segment::new("jump", 0, 10), Segment::new("left_step", 10, 20), Segment::new("none", 20, 30), Segment::new("cartwheel", 30, 40)];
+        let options = RenderOptions { px_per_frame: 2, strip_height: 16 };
+        let c = label_picture(&image, &[("mine".to_string(), segs)], &map, &options).unwrap();
+        // The strip is rows 6..22; its name's white box covers rows 9..18 at the left, so read row 21.
+        let at = |frame: usize| c.pixel(2 * frame, 21).unwrap();
+        assert_eq!(at(5), [1, 2, 3], "custom primitive: its map colour");
+        assert_eq!(at(15), [9, 8, 7], "a map colour wins over the palette");
+        assert_eq!(at(25), motionlake_viz::PRIMITIVE_COLOURS[0].1, "a primitive class without a map colour: the palette");
+        assert_eq!(at(35), motionlake_viz::UNLABELLED, "unknown to the map: grey");
+        // The legend (below the strip) lists the map's classes, hop in its colour.
+        let hop = (4 + 2 + 18..c.height).flat_map(|y| (0..c.width).map(move |x| (x, y))).filter(|&(x, y)| c.pixel(x, y) == Some([1, 2, 3])).count();
+        assert_eq!(hop, 7 * 7, "hop's legend box");
     }
 
     #[test]
@@ -437,16 +320,6 @@ mod tests {
         assert!(at(1, 0)[0] > 200, "{:?}", at(1, 0));
         assert!(at(0, 1)[0] > 240, "{:?}", at(0, 1));
         assert_eq!(at(1, 1), [8, 48, 107]);
-    }
-
-    #[test]
-    fn extend_keeps_pixels() {
-        let mut c = Canvas::new(3, 2);
-        c.put(2, 1, [1, 2, 3]);
-        c.extend(4, 5);
-        assert_eq!((c.width, c.height), (5, 6));
-        assert_eq!(c.pixel(2, 1), Some([1, 2, 3]));
-        assert_eq!(c.pixel(4, 5), Some([255, 255, 255]));
     }
 }
 

@@ -74,16 +74,32 @@ impl LabelRow {
     }
 }
 
-/// A label source in a table: `labels` + `auto:contact-v1`, or later `segments` + a model run.
-#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+/// A label source in a table: `labels` + `auto:contact-v1`, or `segments` + a model id.
+///
+/// Written as text (`graph --source`, `render --labels`, `labels explain --labels`,
+/// `eval --reference/--candidate`, `[graph] source`) in one grammar, which [`SourceRef::parse`]
+/// reads and `Display` writes:
+///
+/// | text | the source |
+/// | --- | --- |
+/// | `segments` | the segments table's only model (an error naming them if there are several) |
+/// | `segments:<model id>` | that model's segments; a unique prefix of the id will do |
+/// | `labels` | the labels table's only source |
+/// | `labels:<source>` | that labels source, whatever its name |
+/// | anything else, e.g. `auto:contact-v1` | that labels source (a unique prefix will do) |
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Deserialize)]
+#[serde(from = "String")]
 pub struct SourceRef {
     /// The table that holds it.
     pub table: String,
-    /// The value of its `source` column.
+    /// The value of its `source` column; [`SourceRef::ONLY`] for the table's only source.
     pub source: String,
 }
 
 impl SourceRef {
+    /// The `source` that means a table's only source.
+    pub const ONLY: &'static str = "*";
+
     /// A source of the `labels` table.
     pub fn labels(source: impl Into<String>) -> SourceRef {
         SourceRef { table: LABELS_TABLE.to_string(), source: source.into() }
@@ -94,19 +110,42 @@ impl SourceRef {
         SourceRef { table: table.into(), source: source.into() }
     }
 
-    /// The inverse of `Display`: `segments:<model id>` names a model's segments, anything else a
-    /// source of `labels` (whose own names have colons too: `auto:contact-v1`).
+    /// The inverse of `Display`, in the grammar of the type's docs.
     pub fn parse(spec: &str) -> SourceRef {
-        match spec.strip_prefix(SEGMENTS_TABLE).and_then(|rest| rest.strip_prefix(':')) {
-            Some(model) => SourceRef::in_table(SEGMENTS_TABLE, model),
-            None => SourceRef::labels(spec),
+        for table in [SEGMENTS_TABLE, LABELS_TABLE] {
+            if spec == table {
+                return SourceRef::in_table(table, Self::ONLY);
+            }
+            if let Some(source) = spec.strip_prefix(table).and_then(|rest| rest.strip_prefix(':')) {
+                return SourceRef::in_table(table, source);
+            }
         }
+        SourceRef::labels(spec)
+    }
+}
+
+impl From<String> for SourceRef {
+    fn from(spec: String) -> SourceRef {
+        SourceRef::parse(&spec)
+    }
+}
+
+impl std::str::FromStr for SourceRef {
+    type Err = std::convert::Infallible;
+
+    fn from_str(spec: &str) -> Result<SourceRef, Self::Err> {
+        Ok(SourceRef::parse(spec))
     }
 }
 
 impl std::fmt::Display for SourceRef {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.table == LABELS_TABLE {
+        if self.source == Self::ONLY {
+            return f.write_str(&self.table);
+        }
+        // A labels source whose bare name would read as another source keeps its table.
+        let reads_as_table = [SEGMENTS_TABLE, LABELS_TABLE].iter().any(|t| self.source == *t || self.source.strip_prefix(t).is_some_and(|r| r.starts_with(':')));
+        if self.table == LABELS_TABLE && !reads_as_table {
             f.write_str(&self.source)
         } else {
             write!(f, "{}:{}", self.table, self.source)
@@ -207,7 +246,7 @@ pub fn read_source_rows(lake: &Lake, source: &SourceRef) -> Result<(SourceRef, B
     let matches: Vec<String> = if by_source.contains_key(wanted) {
         vec![wanted.to_string()]
     } else {
-        by_source.keys().filter(|k| wanted == "*" || (!wanted.is_empty() && k.starts_with(wanted))).cloned().collect()
+        by_source.keys().filter(|k| wanted == SourceRef::ONLY || (!wanted.is_empty() && k.starts_with(wanted))).cloned().collect()
     };
     let (Some(name), 1) = (matches.first(), matches.len()) else {
         return Err(LabelError::Invalid(format!(
@@ -347,4 +386,39 @@ pub fn replace_sources_locked(lake: &Lake, lock: WriteLock, sources: Vec<(String
     writer.finish()?;
     snapshot.publish()?;
     Ok(summaries)
+}
+
+#[cfg(test)]
+mod source_grammar {
+    use super::*;
+
+    #[test]
+    fn parse_reads_every_form_of_the_grammar() {
+        let cases = [
+            ("segments", SEGMENTS_TABLE, SourceRef::ONLY),
+            ("segments:eb95", SEGMENTS_TABLE, "eb95"),
+            ("labels", LABELS_TABLE, SourceRef::ONLY),
+            ("labels:segments", LABELS_TABLE, "segments"),
+            ("auto:contact-v1", LABELS_TABLE, "auto:contact-v1"),
+            ("import:walks.csv", LABELS_TABLE, "import:walks.csv"),
+            ("segmentsfoo", LABELS_TABLE, "segmentsfoo"),
+        ];
+        for (text, table, source) in cases {
+            assert_eq!(SourceRef::parse(text), SourceRef::in_table(table, source), "{text}");
+        }
+    }
+
+    #[test]
+    fn display_is_the_inverse_of_parse_for_every_name() {
+        let names = ["*", "segments", "labels", "segments:x", "labels:y", "auto:contact-v1", "segmentsfoo", "", ":"];
+        for table in [LABELS_TABLE, SEGMENTS_TABLE] {
+            for name in names {
+                let source = SourceRef::in_table(table, name);
+                assert_eq!(SourceRef::parse(&source.to_string()), source, "{table} {name:?} written as {source}");
+            }
+        }
+        assert_eq!(SourceRef::labels("auto:contact-v1").to_string(), "auto:contact-v1");
+        assert_eq!(SourceRef::labels("segments").to_string(), "labels:segments");
+        assert_eq!(SourceRef::in_table(SEGMENTS_TABLE, "*").to_string(), "segments");
+    }
 }

@@ -31,7 +31,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use super::LabelError;
-use crate::features::PRIMITIVE_COLOURS;
+use motionlake_viz::PRIMITIVE_COLOURS;
 
 /// The ten motion primitives of thesis Table 4.1, in the table's (and the palette's) order.
 pub const PRIMITIVES: [&str; 10] = [
@@ -219,7 +219,7 @@ impl LabelMap {
                 message: format!("neither a built-in label map ({}) nor an existing file", builtin_names().join(", ")),
             });
         }
-        let text = std::fs::read_to_string(path).map_err(|e| LabelError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+        let text = crate::config::read_settings_file(path).map_err(|message| LabelError::Io { path: path.to_path_buf(), message })?;
         LabelMap::from_toml(&text, spec)
     }
 

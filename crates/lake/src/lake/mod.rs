@@ -46,6 +46,7 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::RecordBatch;
 use arrow_schema::SchemaRef;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::properties::{EnabledStatistics, WriterProperties};
@@ -348,20 +349,49 @@ fn process_alive(pid: &str) -> bool {
     !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()) && Path::new("/proc").join(pid).exists()
 }
 
+/// Opens a Parquet file for reading: the one way every reader in the workspace opens one.
+///
+/// The footer is checked first: every column chunk must lie inside the file. `parquet` asserts
+/// (panics) on a chunk with a negative offset or size when the first batch is read, so a corrupt
+/// or hostile file would otherwise take the process down instead of becoming an error.
+pub fn open_parquet(path: &Path) -> Result<ParquetRecordBatchReaderBuilder<File>, LakeError> {
+    let file = File::open(path).map_err(io_err("opening", path))?;
+    let len = file.metadata().map_err(io_err("reading", path))?.len();
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(|source| LakeError::Parquet { path: path.to_path_buf(), source })?;
+    column_chunks_inside(builder.metadata(), len)
+        .map_err(|m| LakeError::Parquet { path: path.to_path_buf(), source: parquet::errors::ParquetError::General(m) })?;
+    Ok(builder)
+}
+
+/// Every column chunk of `meta` within `file_len` bytes, offsets and sizes non-negative.
+fn column_chunks_inside(meta: &parquet::file::metadata::ParquetMetaData, file_len: u64) -> Result<(), String> {
+    for (g, group) in meta.row_groups().iter().enumerate() {
+        for (c, column) in group.columns().iter().enumerate() {
+            let data = column.data_page_offset();
+            let start = column.dictionary_page_offset().unwrap_or(data);
+            let size = column.compressed_size();
+            // The casts follow the sign checks.
+            let inside = data >= 0 && start >= 0 && size >= 0 && (start as u64).checked_add(size as u64).is_some_and(|end| end <= file_len);
+            if !inside {
+                return Err(format!(
+                    "row group {g}, column {c}: the footer puts a column chunk at offset {start} ({size} bytes), outside the file's {file_len} bytes"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// The record batches of one part file, read one at a time (errors name the file).
 pub(crate) fn file_batches(path: &Path) -> Result<impl Iterator<Item = Result<RecordBatch, LakeError>> + '_, LakeError> {
-    let file = File::open(path).map_err(io_err("opening", path))?;
-    let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
-        .and_then(|b| b.build())
-        .map_err(|source| LakeError::Parquet { path: path.to_path_buf(), source })?;
+    let reader = open_parquet(path)?.build().map_err(|source| LakeError::Parquet { path: path.to_path_buf(), source })?;
     Ok(reader.map(move |batch| batch.map_err(|e| LakeError::Parquet { path: path.to_path_buf(), source: e.into() })))
 }
 
 /// The batches of one part file with only `columns`, in the file's column order.
 fn projected_batches(path: &Path, table: &str, columns: &[&str]) -> Result<Vec<RecordBatch>, LakeError> {
     let parquet_err = |source| LakeError::Parquet { path: path.to_path_buf(), source };
-    let file = File::open(path).map_err(io_err("opening", path))?;
-    let builder = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+    let builder = open_parquet(path)?;
     let fields = builder.schema().fields();
     let mut roots = Vec::with_capacity(columns.len());
     for name in columns {
@@ -742,5 +772,30 @@ impl PartWriter {
     pub fn finish(mut self) -> Result<(Vec<PathBuf>, u64), LakeError> {
         self.close_part()?;
         Ok((std::mem::take(&mut self.files), self.rows))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_footer_that_puts_column_chunks_outside_the_file_is_an_error_not_a_panic() {
+        // Found by fuzzing `labels import`: parquet asserts on its negative offset or size.
+        let crash = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/fuzz/labels_parquet/crash-7729a36c441cea0c04fb033503af8329893a34c3");
+        let read = std::panic::catch_unwind(|| open_parquet(&crash).and_then(|b| b.build().map_err(|source| LakeError::Parquet { path: crash.clone(), source })).map(|r| r.count()));
+        let e = read.expect("no panic").expect_err("a corrupt footer").to_string();
+        assert!(e.contains("outside the file"), "{e}");
+
+        // A good file still opens, and every chunk of it passes.
+        let good = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../tests/fixtures/fuzz/labels_parquet");
+        let mut opened = 0;
+        for entry in fs::read_dir(&good).unwrap().flatten() {
+            if let Ok(b) = open_parquet(&entry.path()) {
+                assert!(b.metadata().row_groups().iter().flat_map(|g| g.columns()).all(|c| c.byte_range().1 <= fs::metadata(entry.path()).unwrap().len()));
+                opened += 1;
+            }
+        }
+        assert!(opened > 0, "the seeds hold readable Parquet files");
     }
 }

@@ -5,11 +5,9 @@
 //! just the key column.
 
 use std::collections::HashSet;
-use std::fs::File;
 use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, BooleanArray, RecordBatch, StringArray};
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ProjectionMask;
 
 use super::{file_batches, LakeError, PartWriter, Snapshot};
@@ -41,8 +39,7 @@ pub fn file_has_any(path: &Path, key: &str, drop: &HashSet<String>) -> Result<bo
     if drop.is_empty() {
         return Ok(false);
     }
-    let file = File::open(path).map_err(|source| LakeError::Io { op: "opening", path: path.to_path_buf(), source })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err(path))?;
+    let builder = super::open_parquet(path)?;
     let Some(index) = builder.schema().fields().iter().position(|f| f.name() == key) else {
         return Err(LakeError::Corrupt { table: String::new(), message: format!("{}: no column '{key}'", path.display()) });
     };

@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use super::arch::{ArchKind, Architecture};
 use super::ops::IGNORE_TARGET;
-use super::train::{self, Example, Holdout, TrainOptions};
+use super::train::{self, Example, TrainOptions};
 use super::ModelError;
 use crate::labels::eval::{evaluate, Metrics};
 use crate::labels::noise::{corrupt_source, Corruption};
@@ -129,11 +129,11 @@ impl ConditionData {
         let mut fold_accuracy = Vec::new();
         let mut train_accuracy = 0.0;
         let mut train_seconds = 0.0;
-        for index in 0..folds {
-            let (tr, held) = train::split(&self.clean.examples, Holdout::Fold { k: folds, index }, options.seed)?;
-            let tr: Vec<&Example> = tr.iter().filter_map(|&i| noisy_by_id.get(self.clean.examples[i].sequence_id.as_str()).copied()).collect();
-            let held: Vec<&Example> = held.iter().map(|&i| &self.clean.examples[i]).collect();
-            let (net, reports) = train::train(architecture.clone(), &tr, &[], options, |r| on_epoch(index, r.epoch))?;
+        for fold in train::k_folds(&self.clean.examples, folds, options.seed)? {
+            // Trained on the noisy labels of the fold's takes, scored on the clean ones.
+            let tr: Vec<&Example> = fold.train.iter().filter_map(|e| noisy_by_id.get(e.sequence_id.as_str()).copied()).collect();
+            let held = fold.held_out;
+            let (net, reports) = train::train(architecture.clone(), &tr, &[], options, |r| on_epoch(fold.index, r.epoch))?;
             train_seconds += reports.last().map_or(0.0, |r| r.seconds);
             train_accuracy += reports.last().map_or(0.0, |r| r.train_accuracy) / folds as f64;
             let takes = train::predict_takes(&net, &held)?;
@@ -613,6 +613,83 @@ impl ExperimentSettings {
         }
         Ok(())
     }
+}
+
+/// What ran, on which data, how: the comparison's first lines, ending in the command that
+/// reproduces it.
+pub fn preamble(lake: &Lake, s: &ExperimentSettings, command: &str) -> Result<String, ModelError> {
+    let infos = crate::lake::read::image_infos(lake).map_err(|e| ModelError::new(e.to_string()))?;
+    let conditions: Vec<String> = s.conditions().iter().map(|c| c.name()).collect();
+    Ok(format!(
+        "Networks {} trained on noisy copies of '{}' ({}), scored on the clean labels of held-out takes; \
+         {}-fold by take, {} epochs, batch {}, seed {}, noise seed {}; conditions {}; {} takes with motion images.\n\n\
+         Reproduce with:\n\n```\n{command}\n```",
+        s.architectures.join(", "),
+        s.labels,
+        s.label_map,
+        s.folds,
+        s.epochs,
+        s.batch,
+        s.seed,
+        s.noise_seed,
+        conditions.join(", "),
+        infos.len()
+    ))
+}
+
+/// Runs an experiment from its settings (`motionlake experiment` and a pipeline's
+/// `[experiment]`): every network under every condition, one `bar` step per epoch, and after
+/// every cell a checkpoint of the results so far into `report` (JSON) and `settings.output`
+/// (comparison.json, comparison.md, accuracy-vs-noise.png), each written atomically. `command`
+/// is the line that reproduces it.
+pub fn run_settings(lake: &Lake, settings: &ExperimentSettings, command: &str, report: Option<&std::path::Path>, bar: &indicatif::ProgressBar) -> Result<Vec<ArchResult>, ModelError> {
+    use crate::lake::write_atomic;
+    let err = |e: &dyn std::fmt::Display| ModelError::new(e.to_string());
+    settings.validate()?;
+    let map = LabelMap::load(&settings.label_map).map_err(|e| err(&e))?;
+    let clean = SourceRef::labels(settings.labels.clone());
+    let infos = crate::lake::read::image_infos(lake).map_err(|e| err(&e))?;
+    let height = infos.values().next().map(|i| i.height).ok_or_else(|| ModelError::new("the lake has no motion images: index with images on"))?;
+    let specs: Vec<ArchSpec> = settings.architectures.iter().map(|a| ArchSpec::parse(a, height, map.classes.len())).collect::<Result<_, _>>()?;
+    let conditions = settings.conditions();
+    let options = TrainOptions { epochs: settings.epochs, batch: settings.batch, seed: settings.seed, eval_every: settings.epochs, ..TrainOptions::default() };
+    bar.set_length((conditions.len() * specs.len() * settings.folds * settings.epochs) as u64);
+    if let Some(dir) = &settings.output {
+        std::fs::create_dir_all(dir).map_err(|e| ModelError::new(format!("creating {}: {e}", dir.display())))?;
+    }
+    let head = preamble(lake, settings, command)?;
+    let write = |results: &[ArchResult]| -> Result<(), ModelError> {
+        let json = serde_json::to_string_pretty(&serde_json::json!({ "settings": settings, "command": command, "results": results })).map_err(|e| err(&e))?;
+        let at = |path: &std::path::Path, bytes: &[u8]| write_atomic(path, bytes).map_err(|e| ModelError::new(format!("writing {}: {e}", path.display())));
+        if let Some(path) = report {
+            at(path, json.as_bytes())?;
+        }
+        if let Some(dir) = &settings.output {
+            at(&dir.join("comparison.json"), json.as_bytes())?;
+            at(&dir.join("comparison.md"), comparison_markdown(results, &head).as_bytes())?;
+            if let Some(plot) = noise_plot(results) {
+                at(&dir.join("accuracy-vs-noise.png"), &plot.png_bytes().map_err(|e| err(&e))?)?;
+            }
+        }
+        Ok(())
+    };
+    let results = compare(
+        lake,
+        &clean,
+        &conditions,
+        &map,
+        &specs,
+        &options,
+        settings.folds,
+        settings.noise_seed,
+        |arch, condition, fold, epoch| {
+            bar.set_message(format!("{arch} {condition} fold {}/{} epoch {epoch}", fold + 1, settings.folds));
+            bar.inc(1);
+        },
+        write,
+    )?;
+    bar.finish_and_clear();
+    Ok(results)
 }
 
 #[cfg(test)]

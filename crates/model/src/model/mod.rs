@@ -7,6 +7,7 @@
 
 pub mod arch;
 pub mod card;
+pub mod config;
 pub mod dtfcn;
 pub mod experiment;
 pub mod graph;

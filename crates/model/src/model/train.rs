@@ -146,6 +146,30 @@ pub enum Holdout {
     },
 }
 
+/// One fold of a k-fold split by take.
+#[derive(Debug)]
+pub struct Fold<'a> {
+    /// This fold, 0-based.
+    pub index: usize,
+    /// Folds in all.
+    pub k: usize,
+    /// The takes it trains on.
+    pub train: Vec<&'a Example>,
+    /// The takes it holds out (each take is held out by exactly one fold).
+    pub held_out: Vec<&'a Example>,
+}
+
+/// The `k` folds of `examples`, split by take as [`split`] does with [`Holdout::Fold`]: the
+/// cross-validation of `motionlake train --folds` and of every experiment cell.
+pub fn k_folds(examples: &[Example], k: usize, seed: u64) -> Result<Vec<Fold<'_>>, ModelError> {
+    (0..k)
+        .map(|index| {
+            let (train, held) = split(examples, Holdout::Fold { k, index }, seed)?;
+            Ok(Fold { index, k, train: train.iter().map(|&i| &examples[i]).collect(), held_out: held.iter().map(|&i| &examples[i]).collect() })
+        })
+        .collect()
+}
+
 /// Splits example indices into (train, held out), by take, reproducibly.
 pub fn split(examples: &[Example], holdout: Holdout, seed: u64) -> Result<(Vec<usize>, Vec<usize>), ModelError> {
     let mut order: Vec<usize> = (0..examples.len()).collect();

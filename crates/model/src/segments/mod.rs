@@ -93,6 +93,33 @@ pub enum SegmentError {
     },
 }
 
+/// The settings of the segment stage: `[segment]` of a pipeline file, and the same flags of
+/// `motionlake segment`.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize, clap::Args)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentConfig {
+    /// The model (an ONNX file written by `motionlake train`).
+    #[arg(long, value_name = "FILE")]
+    pub model: std::path::PathBuf,
+
+    /// Segment again takes this model already segmented, replacing its rows.
+    #[arg(long)]
+    #[serde(default)]
+    pub force: bool,
+}
+
+impl SegmentConfig {
+    /// Checks that the model file exists (loading it needs ONNX Runtime, which
+    /// [`SegmentModel::load`] does before any work).
+    pub fn validate(&self) -> Result<(), crate::config::ConfigError> {
+        if self.model.is_file() {
+            Ok(())
+        } else {
+            Err(crate::config::ConfigError::new("segment", "model", format!("names {}, which is not a file", self.model.display())))
+        }
+    }
+}
+
 /// How a segment run behaves.
 #[derive(Debug, Clone, Default)]
 pub struct SegmentOptions {

@@ -1,26 +1,22 @@
 //! Writing `segments` and `frame_predictions`: new rows for one model, every other row kept.
 
 use std::collections::{HashMap, HashSet};
-use std::fs::File;
 use std::path::PathBuf;
 use std::sync::Arc;
 
 use arrow_array::builder::StringBuilder;
 use arrow_array::{ArrayRef, Float32Array, Float64Array, Int32Array, ListArray, RecordBatch, StringArray};
 use arrow_schema::DataType;
-use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ProjectionMask;
 
 use super::{PredictedSegment, SegmentError};
-use crate::lake::schema::list_item;
+use crate::lake::schema::{list_item, SEGMENTS_TABLE};
 use crate::lake::tables::named_batch;
 use crate::lake::{Lake, LakeError, PartWriter, Snapshot, TableSchema, WriteLock};
 
-/// Table of predicted segments.
-pub const SEGMENTS: &str = crate::lake::schema::SEGMENTS_TABLE;
 /// Table of per-frame predictions.
 pub const FRAME_PREDICTIONS: &str = "frame_predictions";
-const TABLES: [&str; 2] = [SEGMENTS, FRAME_PREDICTIONS];
+const TABLES: [&str; 2] = [SEGMENTS_TABLE, FRAME_PREDICTIONS];
 
 /// The published part files of both tables, with the (model, take) pairs each holds.
 #[derive(Debug, Default)]
@@ -37,9 +33,8 @@ fn parquet_err(path: &std::path::Path) -> impl Fn(parquet::errors::ParquetError)
 /// (model_id, sequence_id) pairs of one part file, reading only those columns (and, for
 /// `segments`, each pair's content hash into `hashes`).
 fn keys_of(path: &std::path::Path, table: &str, hashes: &mut HashMap<(String, String), String>) -> Result<HashSet<(String, String)>, LakeError> {
-    let file = File::open(path).map_err(|source| LakeError::Io { op: "opening", path: path.to_path_buf(), source })?;
-    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err(path))?;
-    let columns: &[&str] = if table == SEGMENTS { &["sequence_id", "model_id", "content_hash"] } else { &["sequence_id", "model_id"] };
+    let builder = crate::lake::open_parquet(path)?;
+    let columns: &[&str] = if table == SEGMENTS_TABLE { &["sequence_id", "model_id", "content_hash"] } else { &["sequence_id", "model_id"] };
     let mask = ProjectionMask::columns(builder.parquet_schema(), columns.iter().copied());
     let mut out = HashSet::new();
     for batch in builder.with_projection(mask).build().map_err(parquet_err(path))? {
@@ -73,7 +68,7 @@ pub fn existing(lake: &Lake, model_id: &str) -> Result<Existing, LakeError> {
             let keys = keys_of(&path, table, &mut hashes)?;
             files.push((path, keys));
         }
-        if table == SEGMENTS {
+        if table == SEGMENTS_TABLE {
             out.segmented.extend(hashes.into_iter().filter(|((m, _), _)| m == model_id).map(|((_, s), h)| (s, h)));
         }
         out.files.insert(table, files);
@@ -98,7 +93,7 @@ impl SegmentWriter {
     /// `lock` must have been held since `existing` was read.
     pub fn begin(lake: &Lake, lock: WriteLock, run_id: &str, model_id: &str, existing: &Existing, replacing: &HashSet<String>) -> Result<SegmentWriter, SegmentError> {
         let snapshot = lake.begin_snapshot_locked(lock, run_id, &TABLES)?;
-        let seg_schema = TableSchema::load(SEGMENTS)?;
+        let seg_schema = TableSchema::load(SEGMENTS_TABLE)?;
         let pred_schema = TableSchema::load(FRAME_PREDICTIONS)?;
         let tag = format!("m{model_id}");
         let mut segments = snapshot.writer(&seg_schema, &tag);
@@ -115,10 +110,9 @@ impl SegmentWriter {
                 }
             }
             snapshot.carry_over(table, &keep)?;
-            let writer = if table == SEGMENTS { &mut segments } else { &mut predictions };
+            let writer = if table == SEGMENTS_TABLE { &mut segments } else { &mut predictions };
             for path in rewrite {
-                let file = File::open(&path).map_err(|source| LakeError::Io { op: "opening", path: path.clone(), source })?;
-                let reader = ParquetRecordBatchReaderBuilder::try_new(file).and_then(|b| b.build()).map_err(parquet_err(&path))?;
+                let reader = crate::lake::open_parquet(&path)?.build().map_err(parquet_err(&path))?;
                 for batch in reader {
                     let batch = batch.map_err(|e| LakeError::Parquet { path: path.clone(), source: e.into() })?;
                     let (Some(ids), Some(models)) = (string_column(&batch, "sequence_id"), string_column(&batch, "model_id")) else {
@@ -134,7 +128,7 @@ impl SegmentWriter {
                             i += 1;
                         }
                         if d {
-                            if table == SEGMENTS {
+                            if table == SEGMENTS_TABLE {
                                 replaced_segments += i - start;
                             }
                         } else {
@@ -189,7 +183,7 @@ impl SegmentWriter {
                 ("run_id", repeat(&self.run_id, n)),
             ],
         )
-        .map_err(arrow(SEGMENTS))?;
+        .map_err(arrow(SEGMENTS_TABLE))?;
         self.segments.write(&seg_batch)?;
 
         let best = super::argmax_per_frame(probabilities, classes);

@@ -1,0 +1,4 @@
+#![no_main]
+//! Fuzz target: see `motionlake::fuzzing::labels_json`.
+
+libfuzzer_sys::fuzz_target!(|data: &[u8]| motionlake::fuzzing::labels_json(data));
