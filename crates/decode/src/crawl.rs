@@ -88,13 +88,20 @@ pub fn display_path(path: &Path) -> String {
     path.to_string_lossy().replace('\\', "/")
 }
 
+/// The first root that does not exist (or cannot be read), before anything is walked; the
+/// index stage's settings check the same way, so `run --check` refuses what a run would.
+pub fn check_roots(roots: &[PathBuf]) -> Result<(), MissingRoot> {
+    match roots.iter().find(|root| std::fs::metadata(root).is_err()) {
+        Some(root) => Err(MissingRoot(root.clone())),
+        None => Ok(()),
+    }
+}
+
 /// Walks every root.
 pub fn crawl(roots: &[PathBuf]) -> Result<Crawl, MissingRoot> {
+    check_roots(roots)?;
     let mut crawl = Crawl::default();
     for root in roots {
-        if std::fs::metadata(root).is_err() {
-            return Err(MissingRoot(root.clone()));
-        }
         let root_name = display_path(root);
         for entry in walkdir::WalkDir::new(root).follow_links(false).sort_by_file_name() {
             let entry = match entry {

@@ -144,15 +144,21 @@ impl ClipFps {
     }
 }
 
+impl ClipFps {
+    /// `native` or a number, the range not checked yet (see [`ClipFps::check`]).
+    fn parse_unchecked(text: &str) -> Result<ClipFps, String> {
+        if text == "native" {
+            return Ok(ClipFps::Native);
+        }
+        text.parse().map(ClipFps::Rate).map_err(|_| format!("'{}' is neither a frame rate nor 'native'", crate::limits::clip(text, crate::limits::ECHO_CHARS)))
+    }
+}
+
 impl std::str::FromStr for ClipFps {
     type Err = String;
 
     fn from_str(text: &str) -> Result<ClipFps, String> {
-        if text == "native" {
-            return Ok(ClipFps::Native);
-        }
-        let fps: f64 = text.parse().map_err(|_| format!("'{}' is neither a frame rate nor 'native'", crate::limits::clip(text, crate::limits::ECHO_CHARS)))?;
-        let rate = ClipFps::Rate(fps);
+        let rate = ClipFps::parse_unchecked(text)?;
         rate.check()?;
         Ok(rate)
     }
@@ -178,8 +184,7 @@ impl<'de> Deserialize<'de> for ClipFps {
         // The value is checked by `GraphConfig::options`, so a bad rate names its key there.
         match Written::deserialize(d)? {
             Written::Number(fps) => Ok(ClipFps::Rate(fps)),
-            Written::Text(text) if text == "native" => Ok(ClipFps::Native),
-            Written::Text(text) => text.parse::<f64>().map(ClipFps::Rate).map_err(|_| serde::de::Error::custom(format!("clip_fps: '{}' is neither a frame rate nor 'native'", crate::limits::clip(&text, crate::limits::ECHO_CHARS)))),
+            Written::Text(text) => ClipFps::parse_unchecked(&text).map_err(|m| serde::de::Error::custom(format!("clip_fps: {m}"))),
         }
     }
 }

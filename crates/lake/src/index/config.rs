@@ -117,7 +117,7 @@ impl IndexConfig {
         if self.roots.is_empty() {
             return Err(bad("roots", "is empty: name at least one directory or file".into()).without_flag());
         }
-        if let Some(root) = self.roots.iter().find(|r| !r.exists()) {
+        if let Err(crate::crawl::MissingRoot(root)) = crate::crawl::check_roots(&self.roots) {
             return Err(bad("roots", format!("names {}, which does not exist", root.display())).without_flag());
         }
         if !(self.gltf_fps.is_finite() && self.gltf_fps > 0.0 && self.gltf_fps <= 10_000.0) {
