@@ -104,6 +104,7 @@ fn label_takes() -> Vec<SequenceInfo> {
     let take = |id: &str, path: &str, clip: &str, ok: bool, frames: usize, fps: f64| SequenceInfo {
         sequence_id: id.into(),
         source_path: path.into(),
+        source_key: path.into(),
         clip: clip.into(),
         format: if clip.is_empty() { "bvh" } else { "gltf" }.into(),
         ok,

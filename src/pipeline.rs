@@ -2,10 +2,13 @@
 //!
 //! A pipeline file holds what a pipeline means; each of its tables is the settings struct of
 //! one stage, the same struct the stage's subcommand flattens into its flags, so a key, its flag
-//! and its check are one field ([`crate::index::IndexConfig`], [`crate::segments::SegmentConfig`],
-//! [`crate::exports::config::GraphConfig`], [`crate::model::experiment::ExperimentSettings`]).
-//! [`Pipeline::load`] parses and validates; `motionlake run --check` stops there, and [`run`]
-//! runs the stages: index → labels → experiment → segment → graph, then the report.
+//! and its check are one field ([`crate::index::IndexConfig`], [`crate::labels::config::LabelsConfig`],
+//! [`crate::model::experiment::ExperimentSettings`], [`crate::segments::SegmentConfig`],
+//! [`crate::exports::config::GraphConfig`]; `[report]` is [`crate::exports::report::ReportConfig`],
+//! which has no subcommand).
+//! [`Pipeline::load`] parses and prepares: every value is checked and every settings file it
+//! names is read, once, into a [`PreparedPipeline`]. `motionlake run --check` stops there, and
+//! [`run`] runs the prepared stages: index → labels → experiment → segment → graph, then the report.
 //!
 //! pipelines/README.md documents every key.
 
@@ -17,10 +20,11 @@ use serde::Deserialize;
 
 use crate::config::ConfigError;
 use crate::exports::config::GraphConfig;
-use crate::exports::report::{self, ReportInput, StageRow};
+use crate::exports::report::{self, ReportConfig, ReportInput, StageRow};
 use crate::exports::{self, ExportSummary};
 use crate::index::{self, IndexConfig, IndexSummary};
-use crate::labels::contact::{self, AutoSummary, ContactParams};
+use crate::labels::config::LabelsConfig;
+use crate::labels::contact::{self, AutoSummary};
 use crate::lake::runs::{self, RunRow};
 use crate::lake::{clock, Lake};
 use crate::model::experiment::{self, ArchResult, ExperimentSettings};
@@ -47,19 +51,34 @@ pub struct Pipeline {
     pub segment: Option<SegmentConfig>,
     /// `[graph]`.
     pub graph: Option<GraphConfig>,
+    /// `[report]`: what the run report shows (it is written whenever the lake exists).
+    pub report: Option<ReportConfig>,
 }
 
-/// `[labels]`: the label sources a pipeline (re)makes.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct LabelsConfig {
-    /// Foot-contact auto-labels (source auto:contact-v1).
-    #[serde(default = "yes")]
-    pub auto: bool,
+/// A pipeline whose values are checked and whose settings files are read ([`Pipeline::prepare`]):
+/// what [`run`] runs.
+#[derive(Debug, Clone)]
+pub struct PreparedPipeline {
+    pipeline: Pipeline,
+    /// `[index]` as library options (one worker per core, no `--force`; a run sets both).
+    index: index::IndexOptions,
+    /// `[graph]` as library options, its node map loaded.
+    graph: Option<exports::ExportOptions>,
 }
 
-fn yes() -> bool {
-    true
+impl PreparedPipeline {
+    /// The pipeline file's settings.
+    pub fn pipeline(&self) -> &Pipeline {
+        &self.pipeline
+    }
+}
+
+impl std::ops::Deref for PreparedPipeline {
+    type Target = Pipeline;
+
+    fn deref(&self) -> &Pipeline {
+        &self.pipeline
+    }
 }
 
 /// One stage of a pipeline, in the order they run.
@@ -144,29 +163,52 @@ impl Pipeline {
         toml::from_str(text).map_err(|e| PipelineError::Parse { origin: origin.to_string(), message: crate::limits::clip_lines(&e.to_string(), 160, 12) })
     }
 
-    /// Reads, parses and validates a pipeline file.
-    pub fn load(path: &Path) -> Result<Pipeline, PipelineError> {
+    /// Reads, parses and prepares a pipeline file: what `motionlake run` runs, and all that
+    /// `run --check` checks.
+    pub fn load(path: &Path) -> Result<PreparedPipeline, PipelineError> {
         let text = crate::config::read_settings_file(path).map_err(|cause| PipelineError::Read { path: path.to_path_buf(), cause })?;
         let origin = path.display().to_string();
         let pipeline = Pipeline::from_toml(&text, &origin)?;
-        pipeline.validate().map_err(|cause| PipelineError::Config { origin, cause })?;
-        Ok(pipeline)
+        pipeline.prepare().map_err(|cause| PipelineError::Config { origin, cause })
     }
 
-    /// Checks every stage's values and the files they name, with the checks each stage's
-    /// subcommand makes of its flags; nothing is read from the roots or written.
+    /// Checks every stage's values and reads the files they name (ranges, joint map, node map),
+    /// with the checks each stage's subcommand makes of its flags; nothing is read from the
+    /// roots or written. The result carries what was read, so a run reads each file once.
+    pub fn prepare(self) -> Result<PreparedPipeline, ConfigError> {
+        self.check_stages()?;
+        let index = self.index.options(0, self.strict, false)?;
+        let graph = self.graph.as_ref().map(GraphConfig::options).transpose()?;
+        Ok(PreparedPipeline { pipeline: self, index, graph })
+    }
+
+    /// [`Pipeline::prepare`], keeping only the verdict.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        self.index.validate()?;
+        self.clone().prepare().map(|_| ())
+    }
+
+    /// The checks of the stages whose settings name no file to read.
+    fn check_stages(&self) -> Result<(), ConfigError> {
         if let Some(e) = &self.experiment {
             e.validate().map_err(|e| ConfigError::new("experiment", "", e.to_string()))?;
+        }
+        if let Some(l) = &self.labels {
+            l.validate()?;
         }
         if let Some(s) = &self.segment {
             s.validate()?;
         }
-        if let Some(g) = &self.graph {
-            g.validate()?;
+        self.report_settings().validate()
+    }
+
+    /// What the report shows: `[report]`, whose label source defaults to the one `[labels]`
+    /// writes.
+    pub fn report_settings(&self) -> ReportConfig {
+        let mut settings = self.report.clone().unwrap_or_default();
+        if settings.labels.is_none() {
+            settings.labels = self.labels.as_ref().and_then(|l| l.source.clone());
         }
-        Ok(())
+        settings
     }
 
     /// The stages the file has, in run order.
@@ -276,7 +318,8 @@ impl RunOutcome {
 /// Runs every stage of a validated pipeline in order, stopping at the first that fails; then
 /// writes the run report (`LAKE/report.html`) and appends the run's row to the `runs` table,
 /// failed runs included, whenever the lake exists.
-pub fn run(p: &Pipeline, settings: &RunSettings, observer: &mut dyn Observer) -> RunOutcome {
+pub fn run(prepared: &PreparedPipeline, settings: &RunSettings, observer: &mut dyn Observer) -> RunOutcome {
+    let p = prepared.pipeline();
     let (started, clock) = (SystemTime::now(), Instant::now());
     let mut row = RunRow {
         run_id: clock::new_run_id(),
@@ -286,7 +329,7 @@ pub fn run(p: &Pipeline, settings: &RunSettings, observer: &mut dyn Observer) ->
         ..RunRow::default()
     };
     let mut log = StageLog { observer, rows: Vec::new(), names: Vec::new(), started: Instant::now(), outcomes: Vec::new() };
-    let result = run_stages(p, settings, &mut row, &mut log);
+    let result = run_stages(prepared, settings, &mut row, &mut log);
     let StageLog { observer, rows, mut names, outcomes, started: failed_at } = log;
     let mut timings = rows;
     if names.len() > timings.len() {
@@ -320,7 +363,7 @@ pub fn run(p: &Pipeline, settings: &RunSettings, observer: &mut dyn Observer) ->
             graph_svg: p.graph.as_ref().map(|g| g.output.join("graph.svg")).filter(|_| stage_names.iter().any(|s| s == "graph")),
         };
         // Pinned: other writers may publish while the report reads its tables.
-        let written = Lake::open(&p.lake).and_then(|l| l.pinned()).map_err(|e| e.to_string()).and_then(|lake| report::write_report(&lake, &input, &path).map_err(|e| e.to_string()));
+        let written = Lake::open(&p.lake).and_then(|l| l.pinned()).map_err(|e| e.to_string()).and_then(|lake| report::write_report(&lake, &input, &p.report_settings(), &path).map_err(|e| e.to_string()));
         match written {
             Ok(_) => {
                 stage_names.push("report".into());
@@ -364,7 +407,8 @@ impl StageLog<'_> {
 }
 
 /// The stages; `Ok(true)` when some input was bad (files failed, takes not exported).
-fn run_stages(p: &Pipeline, settings: &RunSettings, row: &mut RunRow, log: &mut StageLog) -> Result<bool, PipelineError> {
+fn run_stages(prepared: &PreparedPipeline, settings: &RunSettings, row: &mut RunRow, log: &mut StageLog) -> Result<bool, PipelineError> {
+    let p = prepared.pipeline();
     let boxed = |e: &dyn std::fmt::Display| -> Box<dyn std::error::Error + Send + Sync> { e.to_string().into() };
     // Loaded before the crawl: an unusable model or ONNX Runtime fails the run before any work.
     let model = match &p.segment {
@@ -374,7 +418,7 @@ fn run_stages(p: &Pipeline, settings: &RunSettings, row: &mut RunRow, log: &mut 
     let mut bad_input = false;
 
     let bar = log.begin(Stage::Index);
-    let options = p.index.options(settings.jobs, p.strict, settings.force).map_err(|e| stage_error(Stage::Index)(Box::new(e)))?;
+    let options = index::IndexOptions { jobs: settings.jobs, force: settings.force, ..prepared.index.clone() };
     let summary = index::run(&p.index.roots, &p.lake, &options, &bar).map_err(|e| stage_error(Stage::Index)(format!("indexing into {}: {e}", p.lake.display()).into()))?;
     bar.finish_and_clear();
     (row.files, row.files_failed, row.takes, row.frames) = (Some(summary.files), Some(summary.files_failed), Some(summary.takes), Some(summary.frames));
@@ -383,9 +427,10 @@ fn run_stages(p: &Pipeline, settings: &RunSettings, row: &mut RunRow, log: &mut 
     log.done(StageOutcome::Index(summary));
 
     let lake = Lake::open(&p.lake).map_err(|e| stage_error(Stage::Index)(Box::new(e)))?;
-    if p.labels.as_ref().is_some_and(|l| l.auto) {
+    if let Some(labels) = p.labels.as_ref().filter(|l| l.auto) {
         log.begin(Stage::Labels);
-        let s = contact::label_lake(&lake, &ContactParams::default(), None).map_err(|e| stage_error(Stage::Labels)(format!("auto-labelling: {e}").into()))?;
+        let s = contact::label_lake_with(&lake, &labels.contact, labels.source(), None, false)
+            .map_err(|e| stage_error(Stage::Labels)(format!("auto-labelling: {e}").into()))?;
         row.takes_labelled = Some(s.takes.len() as u64);
         log.done(StageOutcome::Labels(s));
     }
@@ -402,10 +447,9 @@ fn run_stages(p: &Pipeline, settings: &RunSettings, row: &mut RunRow, log: &mut 
         (row.takes_segmented, row.segments, row.model_id) = (Some(s.takes as u64), Some(s.segments as u64), Some(s.model_id.clone()));
         log.done(StageOutcome::Segment(s));
     }
-    if let Some(g) = &p.graph {
+    if let (Some(g), Some(options)) = (&p.graph, &prepared.graph) {
         let bar = log.begin(Stage::Graph);
-        let options = g.options().map_err(|e| stage_error(Stage::Graph)(Box::new(e)))?;
-        let s = exports::export(&lake, &options, &g.output, &bar).map_err(|e| stage_error(Stage::Graph)(Box::new(e)))?;
+        let s = exports::export(&lake, options, &g.output, &bar).map_err(|e| stage_error(Stage::Graph)(Box::new(e)))?;
         bar.finish_and_clear();
         if !s.package_problems.is_empty() {
             let message = format!("the Morphable Graphs package breaks {} loader rule(s): {}", s.package_problems.len(), s.package_problems.join("; "));
@@ -443,12 +487,20 @@ mod tests {
             ("[graph]\noutput = \"o\"\nmin_confidence = 2.0", "[graph] min_confidence (--min-confidence) must be between 0 and 1"),
             ("[graph]\noutput = \"o\"\nclip_fps = -5", "[graph] clip_fps (--clip-fps)"),
             ("[segment]\nmodel = \"/nope.onnx\"", "[segment] model (--model) names /nope.onnx"),
+            ("[labels.contact]\nspeed_on = 2.0", "[labels] contact.speed_on (--speed-on) (2) must not be above speed_off (1)"),
+            ("[labels.contact]\nheight_on = 0.05", "[labels] source (--to) must be given when a [labels.contact] threshold differs"),
+            ("[report]\ntakes = 65", "[report] takes must be 0 to 64, not 65"),
+            ("[report]\nlabel_map = \"nope\"", "[report] label_map "),
         ];
         for (extra, expected) in cases {
             let p = Pipeline::from_toml(&sample(extra), "t.toml").unwrap();
             let e = p.validate().expect_err(extra).to_string();
             assert!(e.contains(expected), "{extra}: {e}");
         }
+        let tight = Pipeline::from_toml(&sample("[labels]\nsource = \"auto:tight\"\n[labels.contact]\nheight_on = 0.05"), "t.toml").unwrap();
+        assert_eq!(tight.validate(), Ok(()));
+        assert_eq!(tight.labels.as_ref().map(|l| (l.source(), l.contact.height_on)), Some(("auto:tight", 0.05)));
+        assert_eq!(tight.report_settings().labels(), "auto:tight", "the report shows the labels the pipeline makes");
         let good = Pipeline::from_toml(&sample("[labels]\n[graph]\noutput = \"o\"\nclip_fps = \"native\""), "t.toml").unwrap();
         assert_eq!(good.validate(), Ok(()));
         assert_eq!(good.stages(), [Stage::Index, Stage::Labels, Stage::Graph]);

@@ -153,7 +153,7 @@ fn check_version(lake: &Lake) -> Vec<String> {
     let ids: HashSet<String> = keys("sequences", &["sequence_id"]).into_iter().collect();
     let tables: [(&str, &[&str]); 7] = [
         ("sequences", &["sequence_id"]),
-        ("manifest", &["source_path"]),
+        ("manifest", &["source_key"]),
         ("motion_images", &["sequence_id", "frame"]),
         ("frames", &["sequence_id", "frame"]),
         ("labels", &["sequence_id", "source", "start_frame"]),

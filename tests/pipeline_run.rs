@@ -157,8 +157,7 @@ fn a_pipeline_runs_from_the_library_without_the_command_line() {
         toml_path(&common::sample_data().join("cmu")),
         toml_path(&out)
     );
-    let p = Pipeline::from_toml(&text, "inline").unwrap();
-    p.validate().unwrap();
+    let p = Pipeline::from_toml(&text, "inline").unwrap().prepare().unwrap();
     let mut seen = Recorder::default();
     let outcome = pipeline::run(&p, &RunSettings { name: "inline".into(), ..RunSettings::default() }, &mut seen);
     assert!(outcome.error.is_none(), "{:?}", outcome.error);
@@ -173,7 +172,7 @@ fn a_pipeline_runs_from_the_library_without_the_command_line() {
     assert_eq!(common::strings(&runs, "pipeline"), [Some("inline".to_string())]);
 
     // A failing stage is an error value naming the stage, and the run is still recorded.
-    let bad = Pipeline::from_toml(&text.replace("auto:contact-v1", "import:nothing"), "inline").unwrap();
+    let bad = Pipeline::from_toml(&text.replace("auto:contact-v1", "import:nothing"), "inline").unwrap().prepare().unwrap();
     let failed = pipeline::run(&bad, &RunSettings::default(), &mut pipeline::Silent);
     let message = failed.error.map(|e| e.to_string()).unwrap_or_default();
     assert!(message.starts_with("graph: ") && message.contains("import:nothing"), "{message}");

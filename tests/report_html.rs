@@ -103,7 +103,7 @@ fn what_cannot_be_read_is_said_so_never_shown_as_missing() {
         graph_svg: Some(tmp.path().join("gone/graph.svg")),
     };
     let path = tmp.path().join("report.html");
-    report::write_report(&lake.pinned().unwrap(), &input, &path).unwrap();
+    report::write_report(&lake.pinned().unwrap(), &input, &report::ReportConfig::default(), &path).unwrap();
     let html = fs::read_to_string(&path).unwrap();
     assert!(html.contains("gone/graph.svg could not be read: "), "an unreadable graph picture says so");
     assert!(!html.contains("did not run"), "and is not reported as a graph stage that did not run");
@@ -114,6 +114,6 @@ fn what_cannot_be_read_is_said_so_never_shown_as_missing() {
     for part in lake.table_files("labels").unwrap() {
         fs::write(&part, b"not parquet").unwrap();
     }
-    let e = report::write_report(&lake.pinned().unwrap(), &input, &tmp.path().join("again.html")).expect_err("an unreadable labels table").to_string();
+    let e = report::write_report(&lake.pinned().unwrap(), &input, &report::ReportConfig::default(), &tmp.path().join("again.html")).expect_err("an unreadable labels table").to_string();
     assert!(e.contains("labels"), "{e}");
 }

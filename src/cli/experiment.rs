@@ -4,8 +4,6 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Args;
-use motionlake::labels::contact;
-use motionlake::labels::vocab::DEFAULT_MAP;
 use motionlake::lake::Lake;
 use motionlake::model::experiment::{self, ArchResult, ExperimentSettings};
 
@@ -47,57 +45,9 @@ pub struct ExperimentArgs {
     #[arg(long, value_name = "DIR")]
     pub lake: PathBuf,
 
-    /// The clean label source.
-    #[arg(long, value_name = "SOURCE", default_value = contact::SOURCE)]
-    pub labels: String,
-
-    /// Classes (built-in map or TOML file).
-    #[arg(long, value_name = "MAP", default_value = DEFAULT_MAP)]
-    pub label_map: String,
-
-    /// Networks to compare, comma-separated.
-    #[arg(long, value_name = "ARCH", value_delimiter = ',', default_value = "dtfcn")]
-    pub arch: Vec<String>,
-
-    /// Random-noise levels in percent, comma-separated.
-    #[arg(long, value_name = "P", value_delimiter = ',')]
-    pub random: Vec<f64>,
-
-    /// Boundary-noise half-widths n (windows of 2n + 1 frames), comma-separated.
-    #[arg(long, value_name = "N", value_delimiter = ',')]
-    pub boundary_noise: Vec<usize>,
-
-    /// Masked-boundary half-widths n, comma-separated.
-    #[arg(long, value_name = "N", value_delimiter = ',')]
-    pub mask_boundaries: Vec<usize>,
-
-    /// Leave out the clean baseline.
-    #[arg(long)]
-    pub no_clean: bool,
-
-    /// Folds (k-fold by take).
-    #[arg(long, value_name = "K", default_value_t = 3)]
-    pub folds: usize,
-
-    /// Epochs per training run.
-    #[arg(long, value_name = "N", default_value_t = 30)]
-    pub epochs: usize,
-
-    /// Takes per optimizer step.
-    #[arg(long, value_name = "N", default_value_t = 8)]
-    pub batch: usize,
-
-    /// Seed of weights, shuffling and folds.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub seed: u64,
-
-    /// Seed of the label noise.
-    #[arg(long, value_name = "N", default_value_t = 1)]
-    pub noise_seed: u64,
-
-    /// Write comparison.md, comparison.json and accuracy-vs-noise.png into this folder.
-    #[arg(long, short, value_name = "DIR")]
-    pub output: Option<PathBuf>,
+    /// What to run: the same settings as a pipeline's `[experiment]` table.
+    #[command(flatten)]
+    pub settings: ExperimentSettings,
 
     /// Also write the results as JSON here.
     #[arg(long, value_name = "FILE")]
@@ -111,21 +61,7 @@ pub struct ExperimentArgs {
 /// Runs `experiment`.
 pub fn run(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
-    let settings = ExperimentSettings {
-        labels: args.labels.clone(),
-        label_map: args.label_map.clone(),
-        architectures: args.arch.clone(),
-        clean: !args.no_clean,
-        random: args.random.clone(),
-        boundary_noise: args.boundary_noise.clone(),
-        mask_boundaries: args.mask_boundaries.clone(),
-        folds: args.folds,
-        epochs: args.epochs,
-        batch: args.batch,
-        seed: args.seed,
-        noise_seed: args.noise_seed,
-        output: args.output.clone(),
-    };
+    let settings = args.settings;
     let command = shell_line(&std::env::args().collect::<Vec<_>>());
     let results = experiment::run_settings(&lake, &settings, &command, args.report.as_deref(), &progress(args.quiet))?;
     print_timings(&results, &settings, args.quiet);

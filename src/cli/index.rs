@@ -24,7 +24,14 @@ use super::EXIT_BAD_INPUT;
 /// retracted. The result is published in one atomic step: readers see the previous lake or the
 /// new one, never half a run, and a killed run leaves the lake as it was.
 ///
-/// Sharding: `--shard K/N` indexes only the files whose path hash falls in shard K and stages
+/// Identity: a file is known by its ROOT's name and its path below ROOT (`sequences.source_key`,
+/// e.g. `corpus/cmu/16_27.bvh` for ROOT `/mnt/mocap/corpus`), and take ids are made from that.
+/// The same archive indexed as `../corpus`, `/mnt/mocap/corpus` or `/Volumes/mocap/corpus` gives
+/// the same ids; after a move, unchanged files are not read again, only their paths rewritten.
+/// Two different archives with the same directory name are one archive to the lake: index
+/// one through a symbolic link of another name to keep both.
+///
+/// Sharding: `--shard K/N` indexes only the files whose identity hash falls in shard K and stages
 /// them without publishing; once all N shards are staged (in any order, on any machines that
 /// share the lake directory), `motionlake commit --lake DIR` publishes them as one run.
 ///
@@ -64,7 +71,7 @@ pub struct IndexArgs {
     #[arg(long)]
     pub force: bool,
 
-    /// Index only shard K of N (files partitioned by path hash) and stage it; publish all N
+    /// Index only shard K of N (files partitioned by identity hash) and stage it; publish all N
     /// with `motionlake commit`.
     #[arg(long, value_name = "K/N", value_parser = parse_shard)]
     pub shard: Option<index::Shard>,
@@ -178,11 +185,17 @@ pub fn print_summary(s: &IndexSummary) {
     if s.files_touched > 0 {
         unchanged += &format!(", {} touched (same content)", thousands(s.files_touched));
     }
+    if s.files_moved > 0 {
+        unchanged += &format!(", {} moved (rows kept, paths rewritten)", thousands(s.files_moved));
+    }
     if s.files_deleted > 0 {
         unchanged += &format!(", {} deleted (rows retracted)", thousands(s.files_deleted));
     }
     println!("  files      {unchanged}");
     println!("  takes      {}", thousands(s.takes));
+    if s.ids_renamed > 0 {
+        println!("  ids        {} takes given the id of their identity (in every table)", thousands(s.ids_renamed));
+    }
     println!("  frames     {}", thousands(s.frames));
     println!("  skeletons  {}", thousands(s.skeletons));
     if s.takes_mapped + s.takes_unmapped > 0 {

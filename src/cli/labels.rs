@@ -6,6 +6,7 @@ use std::process::ExitCode;
 
 use anyhow::{bail, Context};
 use clap::{ArgGroup, Args, Subcommand};
+use motionlake::labels::config::LabelsConfig;
 use motionlake::labels::contact::{self, ContactParams, SIDES};
 use motionlake::labels::noise::{self, Corruption};
 use motionlake::labels::table::{self, SourceRef, LABELS_TABLE};
@@ -149,6 +150,10 @@ pub struct AutoArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
+
+    /// The source name and the thresholds (a pipeline's `[labels]` and `[labels.contact]`).
+    #[command(flatten)]
+    pub settings: LabelsConfig,
 }
 
 /// Derive a noisy copy of a label source, for robustness experiments (thesis §7.5)
@@ -276,6 +281,10 @@ pub struct ExplainArgs {
     /// Horizontal pixels per frame [default: about 1000 px wide in all].
     #[arg(long, value_name = "PX")]
     pub px_per_frame: Option<usize>,
+
+    /// The thresholds to explain (`labels auto`'s, a pipeline's `[labels.contact]`).
+    #[command(flatten, next_help_heading = "Contact definition (leg lengths L, seconds)")]
+    pub contact: ContactParams,
 }
 
 /// Runs a `labels` subcommand.
@@ -359,7 +368,8 @@ pub fn selected(lake: &Lake, patterns: &[String]) -> anyhow::Result<Option<HashS
 fn run_auto(args: AutoArgs) -> anyhow::Result<ExitCode> {
     let lake = open_lake(&args.lake)?;
     let only = selected(&lake, &args.sequence)?;
-    let summary = contact::label_lake_with(&lake, &ContactParams::default(), only.as_ref(), args.dry_run).context("auto-labelling")?;
+    args.settings.validate()?;
+    let summary = contact::label_lake_with(&lake, &args.settings.contact, args.settings.source(), only.as_ref(), args.dry_run).context("auto-labelling")?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&summary)?);
         return Ok(ExitCode::SUCCESS);
@@ -455,7 +465,8 @@ fn run_explain(args: ExplainArgs) -> anyhow::Result<ExitCode> {
     let sequences = read::sequences(&lake)?;
     let info = find_take(&sequences, &args.sequence)?;
     let only: HashSet<String> = [info.sequence_id.clone()].into();
-    let params = ContactParams::default();
+    args.contact.validate()?;
+    let params = args.contact;
     let (labelled, skipped) = contact::label_takes(&lake, &params, Some(&only))?;
     let Some((_, auto)) = labelled.into_iter().next() else {
         let why = skipped.first().map_or("unknown reason".to_string(), |s| s.reason.clone());

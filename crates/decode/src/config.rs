@@ -9,8 +9,9 @@
 pub struct ConfigError {
     /// The stage: the pipeline file's table, such as `index`.
     pub stage: &'static str,
-    /// The key, as the pipeline file spells it (the flag is the same with `-` for `_`); empty
-    /// when the message names the keys itself.
+    /// The key, as the pipeline file spells it (the flag is the same with `-` for `_`, and only
+    /// the last part of a dotted key of a nested table); empty when the message names the keys
+    /// itself.
     pub key: &'static str,
     /// What is wrong, as the end of a sentence: "must be above 0, not -1".
     pub message: String,
@@ -30,7 +31,8 @@ impl ConfigError {
         match (self.key, self.without_flag) {
             ("", _) => String::new(),
             (key, true) => format!("{key} "),
-            (key, false) => format!("{key} (--{}) ", key.replace('_', "-")),
+            // A key of a nested table (`contact.height_on`) is flagged by its last part.
+            (key, false) => format!("{key} (--{}) ", key.rsplit('.').next().unwrap_or(key).replace('_', "-")),
         }
     }
 
@@ -77,5 +79,6 @@ mod tests {
         assert_eq!(e.to_string(), "[index] gltf_fps (--gltf-fps) must be above 0, not 0");
         assert_eq!(ConfigError::new("index", "roots", "is empty").without_flag().to_string(), "[index] roots is empty");
         assert_eq!(ConfigError::new("experiment", "", "folds must be at least 2").to_string(), "[experiment] folds must be at least 2");
+        assert_eq!(ConfigError::new("labels", "contact.height_on", "x").to_string(), "[labels] contact.height_on (--height-on) x");
     }
 }

@@ -4,6 +4,11 @@
 //! keeps `.bvh`, `.gltf` and `.glb` files and `.zip`, `.tar`, `.tar.gz` and `.tgz` archives (any
 //! letter case; archives are read in place by the index), and records entries it could not read
 //! instead of stopping. The list is sorted by path, so every run sees the same order.
+//!
+//! Each file also gets its **identity**, `source_key`: the ROOT's own name joined with the path
+//! below ROOT (`corpus/cmu/16_27.bvh` for ROOT `/mnt/mocap/corpus` or `../corpus` alike). It is
+//! what sequence ids are made from, so an archive indexed from another mount point, another
+//! machine or another working directory keeps every id.
 
 use std::path::{Path, PathBuf};
 
@@ -43,6 +48,8 @@ pub struct SourceFile {
     pub path: PathBuf,
     /// The path as stored in the lake: ROOT joined with the path below it, '/'-separated.
     pub source_path: String,
+    /// The file's identity: [`root_name`] of ROOT joined with the path below ROOT ([`source_key`]).
+    pub source_key: String,
     /// Which decoder (or archive reader) reads it.
     pub kind: SourceKind,
     /// Size in bytes when crawled.
@@ -58,6 +65,8 @@ pub struct CrawlProblem {
     pub root: String,
     /// The entry, as far as it is known.
     pub path: String,
+    /// Its identity, as for a [`SourceFile`].
+    pub source_key: String,
     /// What went wrong.
     pub message: String,
 }
@@ -78,38 +87,109 @@ impl Crawl {
     }
 }
 
-/// A root that does not exist is a usage error, not a bad file.
+/// A ROOT that cannot be crawled: a usage error, not a bad file.
 #[derive(Debug, thiserror::Error)]
-#[error("ROOT {0} does not exist or cannot be read")]
-pub struct MissingRoot(pub PathBuf);
+pub enum RootError {
+    /// The ROOT does not exist (or cannot be read).
+    #[error("ROOT {} does not exist or cannot be read", .0.display())]
+    Missing(PathBuf),
+    /// Two ROOTs of one run have the same name but are different directories, so the
+    /// identities of their files would collide.
+    #[error(
+        "ROOTs {} and {} are both named '{name}', and a file's identity is its ROOT's name and its path below it, \
+         so their files would be taken for one another; index them in separate runs, or give one another name \
+         (a symbolic link named differently, used as the ROOT)",
+        .first.display(),
+        .second.display()
+    )]
+    SameName {
+        /// The shared name.
+        name: String,
+        /// The first ROOT with it.
+        first: PathBuf,
+        /// The second.
+        second: PathBuf,
+    },
+}
 
 /// The lake-facing spelling of a path: '/' separators on every platform.
 pub fn display_path(path: &Path) -> String {
     path.to_string_lossy().replace('\\', "/")
 }
 
-/// The first root that does not exist (or cannot be read), before anything is walked; the
-/// index stage's settings check the same way, so `run --check` refuses what a run would.
-pub fn check_roots(roots: &[PathBuf]) -> Result<(), MissingRoot> {
-    match roots.iter().find(|root| std::fs::metadata(root).is_err()) {
-        Some(root) => Err(MissingRoot(root.clone())),
-        None => Ok(()),
+/// A ROOT's name: its last component as given (`corpus` for `../shared/corpus/` and for
+/// `/mnt/mocap/corpus`). A ROOT given as `.` or ending in `..` is resolved first, so `.` names the
+/// working directory; a link given as ROOT is not followed, so a link is a way to rename one.
+/// The file system's root has the empty name.
+pub fn root_name(root: &Path) -> String {
+    let last_normal = |p: &Path| match p.components().next_back() {
+        Some(std::path::Component::Normal(name)) => Some(name.to_string_lossy().into_owned()),
+        _ => None,
+    };
+    last_normal(root)
+        .or_else(|| std::fs::canonicalize(root).ok().as_deref().and_then(last_normal))
+        .or_else(|| std::env::current_dir().ok().filter(|_| root.as_os_str().is_empty()).as_deref().and_then(last_normal))
+        .unwrap_or_default()
+}
+
+/// A file's identity from its ROOT's name and its path below ROOT ('/'-separated; empty when the
+/// ROOT is the file itself, and `!/member` for a member of a ROOT that is an archive).
+pub fn source_key(root_name: &str, below: &str) -> String {
+    let below = below.trim_start_matches('/');
+    if below.is_empty() || below.starts_with("!/") || root_name.is_empty() {
+        format!("{root_name}{below}")
+    } else {
+        format!("{root_name}/{below}")
     }
 }
 
+/// The identity of a row written before identities were recorded, from the ROOT and source
+/// path it recorded: the same key a crawl of that ROOT gives today. A relative ROOT such as `.`
+/// is resolved against the current directory, which is the best that is known of it.
+pub fn recorded_source_key(root: &str, source_path: &str) -> String {
+    let below = source_path.strip_prefix(root).filter(|rest| rest.is_empty() || rest.starts_with('/') || rest.starts_with("!/"));
+    match below {
+        Some(rest) => source_key(&root_name(Path::new(root)), rest),
+        // Not under its ROOT (cannot happen for rows the crawl made): the path is all there is.
+        None => source_path.to_string(),
+    }
+}
+
+/// The first problem with the ROOTs, before anything is walked: one that does not exist, or two
+/// different ones with the same name. The index stage's settings check the same way, so
+/// `run --check` refuses what a run would.
+pub fn check_roots(roots: &[PathBuf]) -> Result<(), RootError> {
+    if let Some(root) = roots.iter().find(|root| std::fs::metadata(root).is_err()) {
+        return Err(RootError::Missing(root.clone()));
+    }
+    let mut seen: Vec<(String, &PathBuf, Option<PathBuf>)> = Vec::new();
+    for root in roots {
+        let name = root_name(root);
+        let real = std::fs::canonicalize(root).ok();
+        if let Some((_, first, _)) = seen.iter().find(|(n, _, r)| *n == name && (r.is_none() || *r != real)) {
+            return Err(RootError::SameName { name, first: (*first).clone(), second: root.clone() });
+        }
+        seen.push((name, root, real));
+    }
+    Ok(())
+}
+
 /// Walks every root.
-pub fn crawl(roots: &[PathBuf]) -> Result<Crawl, MissingRoot> {
+pub fn crawl(roots: &[PathBuf]) -> Result<Crawl, RootError> {
     check_roots(roots)?;
     let mut crawl = Crawl::default();
     for root in roots {
-        let root_name = display_path(root);
+        let root_shown = display_path(root);
+        let name = root_name(root);
+        let key = |path: &Path| source_key(&name, &display_path(path.strip_prefix(root).unwrap_or(path)));
         for entry in walkdir::WalkDir::new(root).follow_links(false).sort_by_file_name() {
             let entry = match entry {
                 Ok(e) => e,
                 Err(e) => {
                     crawl.problems.push(CrawlProblem {
-                        root: root_name.clone(),
-                        path: e.path().map(display_path).unwrap_or_else(|| root_name.clone()),
+                        root: root_shown.clone(),
+                        path: e.path().map(display_path).unwrap_or_else(|| root_shown.clone()),
+                        source_key: e.path().map(key).unwrap_or_else(|| name.clone()),
                         message: e.to_string(),
                     });
                     continue;
@@ -122,20 +202,29 @@ pub fn crawl(roots: &[PathBuf]) -> Result<Crawl, MissingRoot> {
             let (size, mtime) = match entry.metadata() {
                 Ok(m) => (m.len(), mtime_ns(&m)),
                 Err(e) => {
-                    crawl.problems.push(CrawlProblem { root: root_name.clone(), path: display_path(entry.path()), message: e.to_string() });
+                    crawl.problems.push(CrawlProblem {
+                        root: root_shown.clone(),
+                        path: display_path(entry.path()),
+                        source_key: key(entry.path()),
+                        message: e.to_string(),
+                    });
                     continue;
                 }
             };
             crawl.files.push(SourceFile {
-                root: root_name.clone(),
+                root: root_shown.clone(),
                 path: entry.path().to_path_buf(),
                 source_path: display_path(entry.path()),
+                source_key: key(entry.path()),
                 kind,
                 size,
                 mtime,
             });
         }
     }
+    // One file met twice (a ROOT given twice, or spelled two ways) is indexed once.
+    crawl.files.sort_by(|a, b| a.source_key.cmp(&b.source_key).then_with(|| a.source_path.cmp(&b.source_path)));
+    crawl.files.dedup_by(|a, b| a.source_key == b.source_key);
     crawl.files.sort_by(|a, b| a.source_path.cmp(&b.source_path));
     crawl.files.dedup_by(|a, b| a.source_path == b.source_path);
     Ok(crawl)
@@ -147,4 +236,58 @@ pub fn mtime_ns(meta: &std::fs::Metadata) -> i64 {
         .ok()
         .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
         .map_or(0, |d| i64::try_from(d.as_nanos()).unwrap_or(i64::MAX))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_root_is_named_by_its_last_component_however_it_is_spelled() {
+        assert_eq!(root_name(Path::new("../shared/corpus")), "corpus");
+        assert_eq!(root_name(Path::new("/mnt/mocap/corpus/")), "corpus");
+        assert_eq!(root_name(Path::new("corpus/./")), "corpus");
+        assert_eq!(root_name(Path::new("a/b.bvh")), "b.bvh");
+        let here = std::env::current_dir().unwrap();
+        let here_name = here.file_name().unwrap().to_string_lossy().into_owned();
+        assert_eq!(root_name(Path::new(".")), here_name, "'.' is the working directory");
+        assert_eq!(root_name(&here.join("src/..")), here_name);
+        assert_eq!(root_name(Path::new("/")), "");
+    }
+
+    #[test]
+    fn identities_join_the_root_name_and_the_path_below() {
+        assert_eq!(source_key("corpus", "cmu/16_27.bvh"), "corpus/cmu/16_27.bvh");
+        assert_eq!(source_key("corpus", "/cmu/16_27.bvh"), "corpus/cmu/16_27.bvh");
+        assert_eq!(source_key("a.bvh", ""), "a.bvh", "a ROOT that is the file");
+        assert_eq!(source_key("a.zip", "!/m.bvh"), "a.zip!/m.bvh", "a member of a ROOT that is an archive");
+        assert_eq!(source_key("", "x/y.bvh"), "x/y.bvh", "under the file system's root");
+        // Old rows: what the ROOT was, and the path under it.
+        assert_eq!(recorded_source_key("../shared/corpus", "../shared/corpus/cmu/1.bvh"), "corpus/cmu/1.bvh");
+        assert_eq!(recorded_source_key("/abs/corpus", "/abs/corpus/a.tar!/b/c.bvh"), "corpus/a.tar!/b/c.bvh");
+        assert_eq!(recorded_source_key("x/a.zip", "x/a.zip!/m.bvh"), "a.zip!/m.bvh");
+        assert_eq!(recorded_source_key("x/a.bvh", "x/a.bvh"), "a.bvh");
+        assert_eq!(recorded_source_key("corp", "corpus/a.bvh"), "corpus/a.bvh", "not under the ROOT: a prefix of the name is not the ROOT");
+    }
+
+    #[test]
+    fn a_crawl_gives_every_file_its_identity_and_refuses_two_roots_of_one_name() {
+        let tmp = tempfile::tempdir().unwrap();
+        for dir in ["a/mocap/sub", "b/mocap"] {
+            std::fs::create_dir_all(tmp.path().join(dir)).unwrap();
+        }
+        std::fs::write(tmp.path().join("a/mocap/sub/x.bvh"), "HIERARCHY").unwrap();
+        std::fs::write(tmp.path().join("b/mocap/y.bvh"), "HIERARCHY").unwrap();
+        let found = crawl(&[tmp.path().join("a/mocap")]).unwrap();
+        let keys: Vec<&str> = found.files.iter().map(|f| f.source_key.as_str()).collect();
+        assert_eq!(keys, ["mocap/sub/x.bvh"]);
+        let file = crawl(&[tmp.path().join("a/mocap/sub/x.bvh")]).unwrap();
+        assert_eq!(file.files[0].source_key, "x.bvh");
+        match crawl(&[tmp.path().join("a/mocap"), tmp.path().join("b/mocap")]) {
+            Err(RootError::SameName { name, .. }) => assert_eq!(name, "mocap"),
+            other => panic!("two ROOTs named mocap: {other:?}"),
+        }
+        let twice = crawl(&[tmp.path().join("a/mocap"), tmp.path().join("a/../a/mocap/")]).unwrap();
+        assert_eq!(twice.files.len(), 1, "one directory spelled two ways is crawled once");
+    }
 }

@@ -4,6 +4,13 @@
 //! new and changed files (size or mtime differ, or the settings), retracts the rows of changed and
 //! deleted ones from every table, and leaves the rest alone.
 //!
+//! A file is known by its identity, not its path: `source_key`, the ROOT's name and the path
+//! below it ([`crawl::source_key`]). Take ids are made from it, so the same archive indexed from
+//! another mount point, machine or working directory gives the same ids; and a file found at a
+//! new path with its identity, size and mtime unchanged is not read again: its rows stay, and
+//! the commit rewrites their paths ([`Relocation`]). Rows written before identities existed get
+//! theirs, and their new ids, at the next commit, in every table.
+//!
 //! A run has two steps, so that N processes can share the work ([`Shard`]):
 //! 1. **stage** ([`stage`]): plan against the current manifest, index this shard's files into
 //!    `.lake/shards/<K>of<N>/`, and record the plan (`shard.json`, written last).
@@ -25,7 +32,7 @@ mod staging;
 pub use commit::commit;
 pub use config::{IndexConfig, LocalFrameSetting, ScalingSetting};
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -80,8 +87,8 @@ impl IndexOptions {
     }
 }
 
-/// Shard K of N: the files whose path hash is K-1 modulo N. Every process of a sharded run gets
-/// the same partition from the same crawl, on any machine.
+/// Shard K of N: the files whose identity hash is K-1 modulo N. Every process of a sharded run
+/// gets the same partition from the same crawl, on any machine and under any mount point.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
     /// K, from 1.
@@ -105,12 +112,13 @@ impl Shard {
         Ok(Shard { index: k, count: n })
     }
 
-    /// True when this shard indexes `source_path`. Archive members go with their archive.
-    pub fn owns(&self, source_path: &str) -> bool {
+    /// True when this shard indexes the file with identity `source_key`. Archive members go
+    /// with their archive.
+    pub fn owns(&self, source_key: &str) -> bool {
         if self.count == 1 {
             return true;
         }
-        let h = blake3::hash(archive::outer_file(source_path).as_bytes());
+        let h = blake3::hash(archive::outer_file(source_key).as_bytes());
         let mut first = [0u8; 8];
         first.copy_from_slice(&h.as_bytes()[..8]);
         u64::from_le_bytes(first) % u64::from(self.count) == u64::from(self.index - 1)
@@ -177,6 +185,14 @@ pub struct IndexSummary {
     pub files_touched: u64,
     /// Files gone from their root since the last run: their rows were retracted (set by commit).
     pub files_deleted: u64,
+    /// Unchanged files found at another path than before (a moved or remounted archive, or a
+    /// ROOT named differently): their rows stay, with the new paths.
+    #[serde(default)]
+    pub files_moved: u64,
+    /// Takes whose id changed at this commit (rows written before identities were recorded, or
+    /// files now under a ROOT of another name), in every table (set by commit).
+    #[serde(default)]
+    pub ids_renamed: u64,
     /// Unchanged files that failed when last read (not read again; still error rows), by path.
     pub known_failures: Vec<String>,
     /// Files that produced at least one ok take.
@@ -212,9 +228,9 @@ pub struct IndexSummary {
 /// Why a run could not complete. Bad input files never cause this.
 #[derive(Debug, thiserror::Error)]
 pub enum IndexError {
-    /// A ROOT argument does not exist.
+    /// A ROOT argument does not exist, or two have the same name.
     #[error(transparent)]
-    MissingRoot(#[from] crawl::MissingRoot),
+    Root(#[from] crawl::RootError),
     /// The lake could not be written.
     #[error("lake: {0}")]
     Lake(#[from] LakeError),
@@ -239,6 +255,7 @@ struct Counts {
     manifest: Vec<ManifestRow>,
     retract: Vec<String>,
     deleted_members: Vec<String>,
+    relocate: Vec<Relocation>,
     takes: u64,
     frames: u64,
     skeletons: u64,
@@ -247,10 +264,10 @@ struct Counts {
     failures: Vec<FailedFile>,
 }
 
-/// The stable id of a take: BLAKE3 of source path and clip.
-pub fn sequence_id(source_path: &str, clip: &str) -> String {
+/// The stable id of a take: BLAKE3 of its file's identity (`source_key`) and its clip.
+pub fn sequence_id(source_key: &str, clip: &str) -> String {
     let mut h = blake3::Hasher::new();
-    h.update(source_path.as_bytes());
+    h.update(source_key.as_bytes());
     h.update(&[0]);
     h.update(clip.as_bytes());
     short_hex(h.finalize().as_bytes())
@@ -289,16 +306,65 @@ pub(crate) struct ShardPlan {
     index: u32,
     /// The manifest version it planned against ([`manifest::fingerprint`]).
     fingerprint: String,
-    /// The roots it crawled.
+    /// The names of the roots it crawled ([`crawl::root_name`]).
     roots: Vec<String>,
-    /// Source paths whose rows every table must drop (read again, deleted, or unreadable).
+    /// Identities whose rows every table must drop (read again, deleted, or unreadable).
     retract: Vec<String>,
-    /// Source paths gone from their root.
+    /// Identities gone from their root.
     deleted: Vec<String>,
     /// Manifest rows of the files it read.
     manifest: Vec<ManifestRow>,
+    /// Files whose rows stay under a new path or identity.
+    #[serde(default)]
+    relocate: Vec<Relocation>,
     /// Its summary.
     summary: IndexSummary,
+}
+
+/// An unchanged file whose rows stay, found at another path than its rows say (the archive was
+/// moved or mounted elsewhere), or at the same path under a ROOT of another name. The commit
+/// gives its rows, and those of its archive members, the new path, ROOT and identity, and new
+/// ids where the identity changed.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub(crate) struct Relocation {
+    /// The identity its rows have.
+    pub(crate) from_key: String,
+    /// The path its rows have.
+    pub(crate) from_path: String,
+    /// Its identity from now on.
+    pub(crate) to_key: String,
+    /// Its path from now on.
+    pub(crate) to_path: String,
+    /// The ROOT it is under now, as given.
+    pub(crate) to_root: String,
+}
+
+impl Relocation {
+    /// The relocation that `old`'s rows need for `file`, when it is elsewhere or another now.
+    fn of(old: &ManifestRow, file: &SourceFile) -> Option<Relocation> {
+        (old.source_key != file.source_key || old.source_path != file.source_path || old.root != file.root).then(|| Relocation {
+            from_key: old.source_key.clone(),
+            from_path: old.source_path.clone(),
+            to_key: file.source_key.clone(),
+            to_path: file.source_path.clone(),
+            to_root: file.root.clone(),
+        })
+    }
+
+    /// The new (key, path) of the row with identity `key`, when this relocation moves it: the file
+    /// itself, or one of its members (`<file>!/…`).
+    pub(crate) fn apply(&self, key: &str) -> Option<(String, String)> {
+        let rest = key.strip_prefix(self.from_key.as_str())?;
+        (rest.is_empty() || rest.starts_with("!/")).then(|| (format!("{}{rest}", self.to_key), format!("{}{rest}", self.to_path)))
+    }
+}
+
+/// True when the file with identity `key` lies under a ROOT named `name`.
+fn under_root(key: &str, name: &str) -> bool {
+    match key.strip_prefix(name) {
+        Some(rest) => name.is_empty() || rest.is_empty() || rest.starts_with('/') || rest.starts_with("!/"),
+        None => false,
+    }
 }
 
 /// Where shard K of N stages its part files.
@@ -339,30 +405,46 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
     let known = manifest::read(lake)?;
     let settings = options.settings_hash();
     let read_options = ReadOptions { decode: options.decode, archive: options.archive }.to_json();
-    let root_names: Vec<String> = roots.iter().map(|r| crawl::display_path(r)).collect();
+    let root_names: Vec<String> = roots.iter().map(|r| crawl::root_name(r)).collect();
+    let crawled: HashSet<&str> =
+        crawl.files.iter().map(|f| f.source_key.as_str()).chain(crawl.problems.iter().map(|p| p.source_key.as_str())).collect();
+    // A file not known by its identity may be known by its path: the same file under a ROOT
+    // of another name (a subdirectory indexed before its parent). It takes its new identity.
+    let by_path: HashMap<&str, &ManifestRow> =
+        known.values().filter(|m| !crawled.contains(m.source_key.as_str())).map(|m| (m.source_path.as_str(), m)).collect();
+    let mut claimed: HashSet<&str> = HashSet::new();
     let mut todo: Vec<(&SourceFile, Option<&ManifestRow>)> = Vec::new();
     let mut unchanged = 0u64;
     let mut known_failures = Vec::new();
-    for file in crawl.files.iter().filter(|f| shard.owns(&f.source_path)) {
-        let old = known.get(&file.source_path);
+    let mut relocate = Vec::new();
+    for file in crawl.files.iter().filter(|f| shard.owns(&f.source_key)) {
+        let old = known.get(&file.source_key).or_else(|| by_path.get(file.source_path.as_str()).copied());
+        if let Some(m) = old.filter(|m| m.source_key != file.source_key) {
+            claimed.insert(m.source_key.as_str());
+        }
         match old {
             Some(m) if !options.force && m.size == file.size as i64 && m.mtime == file.mtime && m.settings == settings => {
                 unchanged += 1;
                 if m.status == "error" {
-                    known_failures.push(m.source_path.clone());
+                    known_failures.push(file.source_path.clone());
                 }
+                relocate.extend(Relocation::of(m, file));
             }
             _ => todo.push((file, old)),
         }
     }
-    let problems: Vec<&CrawlProblem> = crawl.problems.iter().filter(|p| shard.owns(&p.path)).collect();
-    let crawled: HashSet<&str> =
-        crawl.files.iter().map(|f| f.source_path.as_str()).chain(crawl.problems.iter().map(|p| p.path.as_str())).collect();
+    let problems: Vec<&CrawlProblem> = crawl.problems.iter().filter(|p| shard.owns(&p.source_key)).collect();
     // A member row goes with its archive: deleted when the archive is gone.
     let deleted: Vec<String> = known
         .values()
-        .filter(|m| root_names.contains(&m.root) && shard.owns(&m.source_path) && !crawled.contains(archive::outer_file(&m.source_path)))
-        .map(|m| m.source_path.clone())
+        .filter(|m| {
+            let key = m.source_key.as_str();
+            root_names.iter().any(|name| under_root(key, name))
+                && shard.owns(key)
+                && !crawled.contains(archive::outer_file(key))
+                && !claimed.contains(archive::outer_file(key))
+        })
+        .map(|m| m.source_key.clone())
         .collect();
     let jobs = if options.jobs == 0 { std::thread::available_parallelism().map_or(1, |n| n.get()) } else { options.jobs };
     let bytes: u64 = todo.iter().map(|(f, _)| f.size).sum();
@@ -379,6 +461,9 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
     failures.sort();
     let mut deleted = deleted;
     let deleted_files = deleted.iter().filter(|p| !p.contains("!/")).count() as u64;
+    relocate.extend(counts.relocate);
+    relocate.sort_by(|a, b| a.from_key.cmp(&b.from_key));
+    let files_moved = relocate.iter().filter(|r| !r.to_key.contains("!/") && r.to_path != r.from_path).count() as u64;
     deleted.extend(counts.deleted_members);
     deleted.sort();
     deleted.dedup();
@@ -394,6 +479,8 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
         files_unchanged: unchanged,
         files_touched: counts.touched,
         files_deleted: deleted_files + (deleted.iter().filter(|p| p.contains("!/")).count() as u64),
+        files_moved,
+        ids_renamed: 0,
         known_failures,
         files_ok: counts.files_ok,
         files_failed: failures.len() as u64,
@@ -411,7 +498,7 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
         frames_per_s: counts.frames as f64 / seconds.max(1e-9),
     };
     let mut manifest_rows = counts.manifest;
-    manifest_rows.sort_by(|a, b| a.source_path.cmp(&b.source_path));
+    manifest_rows.sort_by(|a, b| a.source_key.cmp(&b.source_key));
     let plan = ShardPlan {
         shard: shard.to_string(),
         count: shard.count,
@@ -421,6 +508,7 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
         retract,
         deleted,
         manifest: manifest_rows,
+        relocate,
         summary: summary.clone(),
     };
     let json = serde_json::to_vec_pretty(&plan).map_err(|e| IndexError::Shards(format!("encoding the shard plan: {e}")))?;
@@ -482,8 +570,9 @@ fn index_files(work: &Work, options: &IndexOptions, jobs: usize, progress: &Prog
     for p in &work.problems {
         let format = Format::from_path(std::path::Path::new(&p.path)).map_or("unknown", |f| f.as_str());
         let row = SequenceRow {
-            sequence_id: sequence_id(&p.path, ""),
+            sequence_id: sequence_id(&p.source_key, ""),
             source_path: p.path.clone(),
+            source_key: p.source_key.clone(),
             root: p.root.clone(),
             format: format.to_string(),
             error: Some(("crawl".into(), ErrorKind::Io.as_str().into(), p.message.clone())),
@@ -491,9 +580,10 @@ fn index_files(work: &Work, options: &IndexOptions, jobs: usize, progress: &Prog
             ..SequenceRow::default()
         };
         problems.counts.failures.push(FailedFile { source_path: p.path.clone(), stage: "crawl".into(), kind: "io".into(), message: p.message.clone() });
-        problems.counts.retract.push(p.path.clone());
+        problems.counts.retract.push(p.source_key.clone());
         problems.counts.manifest.push(ManifestRow {
             source_path: p.path.clone(),
+            source_key: p.source_key.clone(),
             root: p.root.clone(),
             size: 0,
             mtime: 0,
@@ -521,6 +611,7 @@ fn index_files(work: &Work, options: &IndexOptions, jobs: usize, progress: &Prog
         total.manifest.extend(c.manifest);
         total.retract.extend(c.retract);
         total.deleted_members.extend(c.deleted_members);
+        total.relocate.extend(c.relocate);
     }
     Ok(total)
 }
@@ -601,11 +692,16 @@ impl<'a> Worker<'a> {
         Ok(self.counts)
     }
 
-    /// Records that `file` was read: its manifest row, and its old rows to retract.
-    fn read_done(&mut self, file: &SourceFile, hash: Option<String>, status: &str, takes: usize) {
-        self.counts.retract.push(file.source_path.clone());
+    /// Records that `file` was read: its manifest row, and its old rows to retract (`old`'s too,
+    /// when the file was known under another identity).
+    fn read_done(&mut self, file: &SourceFile, old: Option<&ManifestRow>, hash: Option<String>, status: &str, takes: usize) {
+        self.counts.retract.push(file.source_key.clone());
+        if let Some(old) = old.filter(|o| o.source_key != file.source_key) {
+            self.counts.retract.push(old.source_key.clone());
+        }
         self.counts.manifest.push(ManifestRow {
             source_path: file.source_path.clone(),
+            source_key: file.source_key.clone(),
             root: file.root.clone(),
             size: file.size as i64,
             mtime: file.mtime,
@@ -618,8 +714,8 @@ impl<'a> Worker<'a> {
         });
     }
 
-    fn fail(&mut self, file: &SourceFile, stage: &str, error: DecodeError, hash: Option<String>) -> Result<(), LakeError> {
-        self.read_done(file, hash.clone(), "error", 1);
+    fn fail(&mut self, file: &SourceFile, old: Option<&ManifestRow>, stage: &str, error: DecodeError, hash: Option<String>) -> Result<(), LakeError> {
+        self.read_done(file, old, hash.clone(), "error", 1);
         // Decoder messages quote the input (a glTF's JSON error, a token): bounded, row and print alike.
         let message = crate::limits::clip_lines(&error.to_string(), 240, 8);
         self.counts.failures.push(FailedFile {
@@ -629,8 +725,9 @@ impl<'a> Worker<'a> {
             message: message.clone(),
         });
         let row = SequenceRow {
-            sequence_id: sequence_id(&file.source_path, ""),
+            sequence_id: sequence_id(&file.source_key, ""),
             source_path: file.source_path.clone(),
+            source_key: file.source_key.clone(),
             root: file.root.clone(),
             format: file.kind.as_str().to_string(),
             error: Some((stage.to_string(), error.kind.as_str().to_string(), message)),
@@ -650,11 +747,11 @@ impl<'a> Worker<'a> {
         let limits = &self.shared.options.decode.limits;
         if file.size > limits.max_file_bytes {
             let e = DecodeError::new(ErrorKind::Limit, format!("file is {} bytes, over the limit of {} (max_file_bytes)", file.size, limits.max_file_bytes));
-            return self.fail(file, "read", e, None);
+            return self.fail(file, old, "read", e, None);
         }
         let bytes = match std::fs::read(&file.path) {
             Ok(b) => b,
-            Err(e) => return self.fail(file, "read", DecodeError::new(ErrorKind::Io, e.to_string()), None),
+            Err(e) => return self.fail(file, old, "read", DecodeError::new(ErrorKind::Io, e.to_string()), None),
         };
         self.index_bytes(file, format, bytes, old, false)
     }
@@ -664,9 +761,14 @@ impl<'a> Worker<'a> {
         let same = |o: &&ManifestRow| !self.shared.options.force && o.content_hash.as_deref() == Some(hash) && o.settings == self.shared.work.settings;
         match old.filter(same) {
             Some(old) => {
-                // Touched, not changed: the rows stay; only the manifest learns the new mtime.
+                // Touched, not changed: the rows stay; only the manifest learns the new mtime
+                // (and the new path, when the file was found elsewhere).
                 self.counts.touched += 1;
+                self.counts.relocate.extend(Relocation::of(old, file));
                 self.counts.manifest.push(ManifestRow {
+                    source_path: file.source_path.clone(),
+                    source_key: file.source_key.clone(),
+                    root: file.root.clone(),
                     mtime: file.mtime,
                     size: file.size as i64,
                     read_options: Some(self.shared.work.read_options.to_string()),
@@ -684,12 +786,14 @@ impl<'a> Worker<'a> {
     fn index_archive(&mut self, file: &SourceFile, kind: ArchiveKind, old: Option<&ManifestRow>) -> Result<(), LakeError> {
         let hash = match hash_file(&file.path) {
             Ok(h) => h,
-            Err(e) => return self.fail(file, "read", DecodeError::new(ErrorKind::Io, e.to_string()), None),
+            Err(e) => return self.fail(file, old, "read", DecodeError::new(ErrorKind::Io, e.to_string()), None),
         };
         if self.unchanged_content(file, &hash, old) {
             return Ok(());
         }
         let prefix = format!("{}!/", file.source_path);
+        // The members' rows are known under the identity the archive had.
+        let old_prefix = format!("{}!/", old.map_or(file.source_key.as_str(), |o| o.source_key.as_str()));
         let known = self.shared.work.known;
         let mut seen = HashSet::new();
         let mut members = 0usize;
@@ -699,21 +803,22 @@ impl<'a> Worker<'a> {
             let (path, result) = match item {
                 ArchiveItem::Member { path, format, bytes } => {
                     let member = self.member(file, &prefix, &path, format, bytes.len() as u64);
-                    let old = known.get(&member.source_path);
+                    let old = known.get(&format!("{old_prefix}{path}"));
                     let r = self.index_bytes(&member, format, bytes, old, true);
-                    (member.source_path, r)
+                    (format!("{old_prefix}{path}"), r)
                 }
                 ArchiveItem::Problem { path, kind, message } => {
                     let format = Format::from_path(Path::new(&path)).unwrap_or(Format::Bvh);
                     let member = self.member(file, &prefix, &path, format, 0);
+                    let old = known.get(&format!("{old_prefix}{path}"));
                     let kind = match kind {
                         ProblemKind::Limit => ErrorKind::Limit,
                         ProblemKind::Traversal => ErrorKind::UnsafePath,
                         ProblemKind::Corrupt => ErrorKind::CorruptArchive,
                         ProblemKind::Unsupported => ErrorKind::Unsupported,
                     };
-                    let r = self.fail(&member, "archive", DecodeError::new(kind, message), None);
-                    (member.source_path, r)
+                    let r = self.fail(&member, old, "archive", DecodeError::new(kind, message), None);
+                    (format!("{old_prefix}{path}"), r)
                 }
             };
             members += 1;
@@ -730,13 +835,13 @@ impl<'a> Worker<'a> {
             return Err(e);
         }
         // Members the archive no longer has (or that a broken archive no longer yields) go.
-        for gone in known.range(prefix.clone()..).map(|(p, _)| p).take_while(|p| p.starts_with(&prefix)).filter(|p| !seen.contains(*p)) {
+        for gone in known.range(old_prefix.clone()..).map(|(k, _)| k).take_while(|k| k.starts_with(&old_prefix)).filter(|k| !seen.contains(*k)) {
             self.counts.retract.push(gone.clone());
             self.counts.deleted_members.push(gone.clone());
         }
         match walked {
             Ok(()) => {
-                self.read_done(file, Some(hash), "ok", members);
+                self.read_done(file, old, Some(hash), "ok", members);
                 self.counts.files_ok += 1;
                 Ok(())
             }
@@ -746,17 +851,19 @@ impl<'a> Worker<'a> {
                     ArchiveError::Corrupt(_) => ErrorKind::CorruptArchive,
                     ArchiveError::Limit(_) => ErrorKind::Limit,
                 };
-                self.fail(file, "archive", DecodeError::new(kind, format!("{e} ({members} members read before)")), Some(hash))
+                self.fail(file, old, "archive", DecodeError::new(kind, format!("{e} ({members} members read before)")), Some(hash))
             }
         }
     }
 
-    /// The pseudo-file of an archive member: its own source path, the archive's root and mtime.
+    /// The pseudo-file of an archive member: its own source path and identity, the archive's
+    /// root and mtime.
     fn member(&self, archive: &SourceFile, prefix: &str, inner: &str, format: Format, size: u64) -> SourceFile {
         SourceFile {
             root: archive.root.clone(),
             path: archive.path.clone(),
             source_path: format!("{prefix}{inner}"),
+            source_key: format!("{}!/{inner}", archive.source_key),
             kind: SourceKind::Motion(format),
             size,
             mtime: archive.mtime,
@@ -776,15 +883,15 @@ impl<'a> Worker<'a> {
         };
         let takes = match decoded {
             Ok(t) => t,
-            Err(e) => return self.fail(file, "decode", e, Some(hash)),
+            Err(e) => return self.fail(file, old, "decode", e, Some(hash)),
         };
         drop(bytes);
         if !member {
             self.counts.files_ok += 1;
         }
-        self.read_done(file, Some(hash.clone()), "ok", takes.len());
+        self.read_done(file, old, Some(hash.clone()), "ok", takes.len());
         for take in takes {
-            let sequence_id = sequence_id(&file.source_path, &take.clip);
+            let sequence_id = sequence_id(&file.source_key, &take.clip);
             let skeleton_id = take.skeleton.id();
             let first_sighting = self.shared.seen_skeletons.lock().map(|mut s| s.insert(skeleton_id.clone())).unwrap_or(false);
             if first_sighting {
@@ -811,6 +918,7 @@ impl<'a> Worker<'a> {
             let row = SequenceRow {
                 sequence_id,
                 source_path: file.source_path.clone(),
+                source_key: file.source_key.clone(),
                 root: file.root.clone(),
                 clip: take.clip,
                 format: file.kind.as_str().to_string(),

@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::StringArray;
 
+use crate::config::ConfigError;
+use crate::labels::contact;
 use crate::labels::eval;
 use crate::labels::plot;
 use crate::labels::table::{self, SourceRef, LABELS_TABLE};
@@ -21,10 +23,8 @@ use crate::lake::schema::SEGMENTS_TABLE;
 use crate::lake::{Lake, LakeError};
 use motionlake_viz::Canvas;
 
-/// The source the auto-labeller writes.
-const AUTO: &str = "auto:contact-v1";
-/// Takes pictured.
-const PICTURED: usize = 4;
+/// Most takes a report pictures.
+const MAX_PICTURED: usize = 64;
 
 /// What went wrong writing the report.
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +54,55 @@ pub struct StageRow {
     pub seconds: f64,
     /// What it did, in words ("61 files read, 0 failed").
     pub counts: String,
+}
+
+/// `[report]`: what the run report compares and pictures.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReportConfig {
+    /// The label source drawn beside the model's segments and scored against them [default:
+    /// the pipeline's `[labels]` source, else auto:contact-v1].
+    #[serde(default)]
+    pub labels: Option<String>,
+    /// The classes of the strips and the confusion matrix (a built-in map or a TOML file).
+    #[serde(default = "default_label_map")]
+    pub label_map: String,
+    /// Takes pictured, 0 to 64.
+    #[serde(default = "default_takes")]
+    pub takes: usize,
+}
+
+fn default_label_map() -> String {
+    DEFAULT_MAP.to_string()
+}
+fn default_takes() -> usize {
+    4
+}
+
+impl Default for ReportConfig {
+    fn default() -> Self {
+        ReportConfig { labels: None, label_map: default_label_map(), takes: default_takes() }
+    }
+}
+
+impl ReportConfig {
+    /// The label source the report reads.
+    pub fn labels(&self) -> &str {
+        self.labels.as_deref().unwrap_or(contact::SOURCE)
+    }
+
+    /// Checks the number of takes and that the label map loads.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        // No flags: the report is a pipeline's, so keys are named as the file spells them.
+        let bad = |key: &'static str, message: String| ConfigError::new("report", key, message).without_flag();
+        if self.takes > MAX_PICTURED {
+            return Err(bad("takes", format!("must be 0 to {MAX_PICTURED}, not {}", self.takes)));
+        }
+        if self.labels().trim().is_empty() {
+            return Err(bad("labels", "must name a label source".into()));
+        }
+        LabelMap::load(&self.label_map).map(|_| ()).map_err(|e| bad("label_map", e.to_string()))
+    }
 }
 
 /// What the pipeline knows about its run that the lake does not.
@@ -174,21 +223,53 @@ fn error_rows(lake: &Lake) -> Result<Vec<ErrorRow>, ReportError> {
     Ok(out)
 }
 
-/// Segments of the lake's model output, or else the auto-labels, by take; with the source's name.
-fn primary_segments(lake: &Lake) -> Result<Option<(String, BTreeMap<String, Vec<Segment>>)>, ReportError> {
-    if !lake.table_files(SEGMENTS_TABLE)?.is_empty() {
-        let (name, segs) = table::read_source_named(lake, &SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY))?;
-        if !segs.is_empty() {
-            return Ok(Some((format!("segments ({name})"), segs)));
-        }
+/// Everything the report shows, read from the lake once: each table and source is read a
+/// single time, and a read error fails the report instead of passing for "no data".
+struct Gathered {
+    sequences: Vec<SequenceInfo>,
+    errors: Vec<ErrorRow>,
+    /// The auto-labels by take (empty when the lake has none), with the source's name.
+    auto: (SourceRef, BTreeMap<String, Vec<Segment>>),
+    /// The model's segments by take (empty when none).
+    model: (SourceRef, BTreeMap<String, Vec<Segment>>),
+    /// The takes pictured, longest first among those with the most strips, and their images.
+    pictures: Vec<(SequenceInfo, crate::features::MotionImage)>,
+    /// The model against the auto-labels, when both label takes.
+    scored: Option<Result<eval::Report, LabelError>>,
+    /// The graph's SVG, when the run made one.
+    graph: Option<(PathBuf, std::io::Result<String>)>,
+    map: LabelMap,
+}
+
+fn gather(lake: &Lake, input: &ReportInput, settings: &ReportConfig) -> Result<Gathered, ReportError> {
+    let sequences = read::sequences(lake)?;
+    let errors = error_rows(lake)?;
+    let none = |source: SourceRef| (source, BTreeMap::new());
+    let labels = SourceRef::labels(settings.labels());
+    let auto = if table::list_sources(lake, LABELS_TABLE)?.contains_key(settings.labels()) {
+        table::read_source_named(lake, &labels)?
+    } else {
+        none(labels)
+    };
+    let models = SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY);
+    let model = if lake.table_files(SEGMENTS_TABLE)?.is_empty() { none(models) } else { table::read_source_named(lake, &models)? };
+    let mut candidates: Vec<&SequenceInfo> = sequences.iter().filter(|s| s.ok && s.frame_count > 0).collect();
+    // The longest takes that have strips to show first; ties by id so reruns picture the same takes.
+    let strips = |s: &SequenceInfo| usize::from(auto.1.contains_key(&s.sequence_id)) + usize::from(model.1.contains_key(&s.sequence_id));
+    candidates.sort_by(|a, b| strips(b).cmp(&strips(a)).then(b.frame_count.cmp(&a.frame_count)).then(a.sequence_id.cmp(&b.sequence_id)));
+    let mut pictures = Vec::new();
+    for info in candidates.into_iter().take(settings.takes.min(MAX_PICTURED)) {
+        pictures.push((info.clone(), plot::lake_motion_image(lake, info, plot::PICTURE_IMAGE_HEIGHT)?));
     }
-    if table::list_sources(lake, LABELS_TABLE)?.contains_key(AUTO) {
-        let (name, segs) = table::read_source_named(lake, &SourceRef::labels(AUTO))?;
-        if !segs.is_empty() {
-            return Ok(Some((format!("labels ({name})"), segs)));
-        }
-    }
-    Ok(None)
+    let map = LabelMap::load(&settings.label_map)?;
+    let scored = (!auto.1.is_empty() && !model.1.is_empty()).then(|| {
+        let frames: BTreeMap<String, usize> = sequences.iter().map(|s| (s.sequence_id.clone(), s.frame_count)).collect();
+        let reference = eval::Labelled { name: &auto.0, by_take: &auto.1 };
+        let candidate = eval::Labelled { name: &model.0, by_take: &model.1 };
+        eval::evaluate_segments(reference, candidate, &frames, &map, None)
+    });
+    let graph = input.graph_svg.as_ref().map(|p| (p.clone(), std::fs::read_to_string(p)));
+    Ok(Gathered { sequences, errors, auto, model, pictures, scored, graph, map })
 }
 
 const STYLE: &str = "body{font:14px/1.45 system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222;padding:0 1em}\
@@ -200,7 +281,15 @@ figure{margin:1em 0}figcaption{color:#555;font-size:.9em}details{margin:.3em 0}c
 .graph svg{max-width:100%;height:auto}";
 
 /// Writes `report.html` for the run into `path` (through a temporary file and a rename).
-pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<ReportSummary, ReportError> {
+pub fn write_report(lake: &Lake, input: &ReportInput, settings: &ReportConfig, path: &Path) -> Result<ReportSummary, ReportError> {
+    let gathered = gather(lake, input, settings)?;
+    let (html, summary) = render(&gathered, input)?;
+    crate::lake::write_atomic(path, html.as_bytes()).map_err(|e| ReportError::Io { path: path.to_path_buf(), message: e.to_string() })?;
+    Ok(summary)
+}
+
+/// The page, from what [`gather`] read; touches neither the lake nor the disk.
+fn render(g: &Gathered, input: &ReportInput) -> Result<(String, ReportSummary), ReportError> {
     let mut summary = ReportSummary::default();
     let mut h = String::new();
     let status_class = if input.status == "ok" { "ok" } else { "bad" };
@@ -219,26 +308,34 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
     if let Some(e) = &input.error {
         let _ = writeln!(h, "<p class=\"bad\">{}</p>", html_escape(e));
     }
+    render_stages(&mut h, g, input);
+    summary.errors = render_errors(&mut h, &g.errors);
+    render_primitives(&mut h, g);
+    summary.takes_pictured = render_takes(&mut h, g)?;
+    summary.confusion = render_confusion(&mut h, g)?;
+    summary.graph = render_graph(&mut h, g);
+    h.push_str("</body></html>\n");
+    Ok((h, summary))
+}
 
-    // Stages.
+fn render_stages(h: &mut String, g: &Gathered, input: &ReportInput) {
     h.push_str("<section id=\"stages\"><h2>Stages</h2>\n<table><tr><th>stage</th><th class=\"n\">seconds</th><th>what it did</th></tr>\n");
     for s in &input.stages {
         let _ = writeln!(h, "<tr><td>{}</td><td class=\"n\">{:.2}</td><td>{}</td></tr>", html_escape(&s.name), s.seconds, html_escape(&s.counts));
     }
     h.push_str("</table>\n");
-    let sequences = read::sequences(lake)?;
-    let (ok, frames): (usize, usize) = (sequences.iter().filter(|s| s.ok).count(), sequences.iter().map(|s| s.frame_count).sum());
-    let _ = writeln!(h, "<p>The lake holds {ok} takes ({frames} frames) from {} rows of <code>sequences</code>.</p></section>", sequences.len());
+    let (ok, frames): (usize, usize) = (g.sequences.iter().filter(|s| s.ok).count(), g.sequences.iter().map(|s| s.frame_count).sum());
+    let _ = writeln!(h, "<p>The lake holds {ok} takes ({frames} frames) from {} rows of <code>sequences</code>.</p></section>", g.sequences.len());
+}
 
-    // Errors grouped by kind.
-    let errors = error_rows(lake)?;
-    summary.errors = errors.len();
+/// Errors grouped by kind; returns how many.
+fn render_errors(h: &mut String, errors: &[ErrorRow]) -> usize {
     h.push_str("<section id=\"errors\"><h2>Errors</h2>\n");
     if errors.is_empty() {
         h.push_str("<p class=\"note\">No file in the lake failed to read or decode.</p>\n");
     } else {
         let mut by_kind: BTreeMap<&str, Vec<&ErrorRow>> = BTreeMap::new();
-        for e in &errors {
+        for e in errors {
             by_kind.entry(e.kind.as_str()).or_default().push(e);
         }
         let _ = writeln!(h, "<p>{} files are error rows in <code>sequences</code> (status = 'error'), by kind:</p>", errors.len());
@@ -258,14 +355,17 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
         }
     }
     h.push_str("</section>\n");
+    errors.len()
+}
 
-    // Primitive statistics.
-    let primary = primary_segments(lake)?;
-    let fps: BTreeMap<&str, f64> = sequences.iter().map(|s| (s.sequence_id.as_str(), s.fps)).collect();
+/// Primitive statistics of the model's segments, else of the auto-labels.
+fn render_primitives(h: &mut String, g: &Gathered) {
+    let fps: BTreeMap<&str, f64> = g.sequences.iter().map(|s| (s.sequence_id.as_str(), s.fps)).collect();
     h.push_str("<section id=\"primitives\"><h2>Primitives</h2>\n");
-    match &primary {
+    let primary = [("segments", &g.model), ("labels", &g.auto)].into_iter().find(|(_, (_, by_take))| !by_take.is_empty());
+    match primary {
         None => h.push_str("<p class=\"note\">No segments or auto-labels in the lake yet.</p>\n"),
-        Some((name, by_take)) => {
+        Some((table, (source, by_take))) => {
             let mut stats: BTreeMap<&str, (usize, usize, f64)> = BTreeMap::new();
             for (id, segs) in by_take {
                 let rate = fps.get(id.as_str()).copied().filter(|f| *f > 0.0).unwrap_or(30.0);
@@ -277,7 +377,7 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
                 }
             }
             let total: usize = stats.values().map(|v| v.1).sum();
-            let _ = writeln!(h, "<p>From {} over {} takes.</p>", html_escape(name), by_take.len());
+            let _ = writeln!(h, "<p>From {} over {} takes.</p>", html_escape(&format!("{table} ({source})")), by_take.len());
             h.push_str("<table><tr><th>primitive</th><th class=\"n\">segments</th><th class=\"n\">frames</th><th class=\"n\">share</th><th class=\"n\">mean length (s)</th></tr>\n");
             let mut rows: Vec<_> = stats.into_iter().collect();
             rows.sort_by(|a, b| b.1 .1.cmp(&a.1 .1).then(a.0.cmp(b.0)));
@@ -294,46 +394,24 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
         }
     }
     h.push_str("</section>\n");
+}
 
-    // Motion images with segment strips.
-    let map = LabelMap::builtin(DEFAULT_MAP)?;
+/// Motion images with segment strips; returns how many takes are pictured.
+fn render_takes(h: &mut String, g: &Gathered) -> Result<usize, ReportError> {
     h.push_str("<section id=\"takes\"><h2>Takes</h2>\n");
-    // An absent source is "none yet"; a source that is there but cannot be read says why.
-    let mut unreadable = Vec::new();
-    let mut read_present = |present: bool, source: SourceRef| -> BTreeMap<String, Vec<Segment>> {
-        if !present {
-            return BTreeMap::new();
-        }
-        table::read_source(lake, &source).unwrap_or_else(|e| {
-            unreadable.push(format!("{source} could not be read: {e}"));
-            BTreeMap::new()
-        })
-    };
-    let auto = read_present(table::list_sources(lake, LABELS_TABLE)?.contains_key(AUTO), SourceRef::labels(AUTO));
-    let model = read_present(!lake.table_files(SEGMENTS_TABLE)?.is_empty(), SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY));
-    for note in &unreadable {
-        let _ = writeln!(h, "<p class=\"bad\">{}</p>", html_escape(note));
-    }
-    let mut candidates: Vec<&SequenceInfo> = sequences.iter().filter(|s| s.ok && s.frame_count > 0).collect();
-    // The longest takes that have strips to show first; ties by id so reruns picture the same takes.
-    candidates.sort_by(|a, b| {
-        let strips = |s: &SequenceInfo| usize::from(auto.contains_key(&s.sequence_id)) + usize::from(model.contains_key(&s.sequence_id));
-        strips(b).cmp(&strips(a)).then(b.frame_count.cmp(&a.frame_count)).then(a.sequence_id.cmp(&b.sequence_id))
-    });
-    if candidates.is_empty() {
+    if g.pictures.is_empty() {
         h.push_str("<p class=\"note\">No decoded takes to picture.</p>\n");
     }
-    for info in candidates.into_iter().take(PICTURED) {
-        let image = plot::lake_motion_image(lake, info, plot::PICTURE_IMAGE_HEIGHT)?;
+    for (info, image) in &g.pictures {
         let mut sources = Vec::new();
-        if let Some(s) = auto.get(&info.sequence_id) {
-            sources.push((AUTO.to_string(), s.clone()));
+        if let Some(s) = g.auto.1.get(&info.sequence_id) {
+            sources.push((g.auto.0.to_string(), s.clone()));
         }
-        if let Some(s) = model.get(&info.sequence_id) {
+        if let Some(s) = g.model.1.get(&info.sequence_id) {
             sources.push(("segments".to_string(), s.clone()));
         }
         let px = if info.frame_count > 1000 { 1 } else { 2 };
-        let canvas = plot::take_picture(&image, &sources, &map, None, px)?;
+        let canvas = plot::take_picture(image, &sources, &g.map, None, px)?;
         let name = if info.clip.is_empty() { info.source_path.clone() } else { format!("{} · {}", info.source_path, info.clip) };
         let _ = writeln!(
             h,
@@ -344,21 +422,22 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
             alt = html_escape(&name),
             src = png_data_uri(&canvas)?,
         );
-        summary.takes_pictured += 1;
     }
     h.push_str("</section>\n");
+    Ok(g.pictures.len())
+}
 
-    // Confusion matrix: the model's segments against the auto-labels.
+/// The model's segments against the auto-labels; returns true when a matrix is drawn.
+fn render_confusion(h: &mut String, g: &Gathered) -> Result<bool, ReportError> {
     h.push_str("<section id=\"confusion\"><h2>Confusion matrix</h2>\n");
-    let scored = if auto.is_empty() || model.is_empty() {
-        None
-    } else {
-        Some(eval::evaluate_sources(lake, &SourceRef::labels(AUTO), &SourceRef::in_table(SEGMENTS_TABLE, SourceRef::ONLY), &map, None))
-    };
-    match scored {
-        None => h.push_str("<p class=\"note\">Needs both auto-labels and a model's segments for the same takes.</p>\n"),
+    let drawn = match &g.scored {
+        None => {
+            h.push_str("<p class=\"note\">Needs both auto-labels and a model's segments for the same takes.</p>\n");
+            false
+        }
         Some(Err(e)) => {
             let _ = writeln!(h, "<p class=\"bad\">The model's segments could not be scored against the auto-labels: {}</p>", html_escape(&e.to_string()));
+            false
         }
         Some(Ok(report)) => {
             let m = &report.metrics;
@@ -378,30 +457,35 @@ pub fn write_report(lake: &Lake, input: &ReportInput, path: &Path) -> Result<Rep
                 m.all.f1.get(2).copied().unwrap_or(0.0)
             );
             let _ = writeln!(h, "<figure><img alt=\"confusion matrix\" src=\"{}\"></figure>", png_data_uri(&canvas)?);
-            summary.confusion = true;
+            true
         }
-    }
+    };
     h.push_str("</section>\n");
+    Ok(drawn)
+}
 
-    // The motion graph.
+/// The motion graph's SVG, inline; returns true when it is in.
+fn render_graph(h: &mut String, g: &Gathered) -> bool {
     h.push_str("<section id=\"graph\" class=\"graph\"><h2>Motion graph</h2>\n");
-    match input.graph_svg.as_ref().map(|p| (p, std::fs::read_to_string(p))) {
+    let shown = match &g.graph {
         Some((p, Err(e))) => {
             let _ = writeln!(h, "<p class=\"bad\">{} could not be read: {}</p>", html_escape(&p.display().to_string()), html_escape(&e.to_string()));
+            false
         }
         Some((p, Ok(svg))) => {
             let start = svg.find("<svg").unwrap_or(0);
             let _ = writeln!(h, "<p>From <code>{}</code>.</p>", html_escape(&p.display().to_string()));
             h.push_str(&svg[start..]);
             h.push('\n');
-            summary.graph = true;
+            true
         }
-        None => h.push_str("<p class=\"note\">The pipeline has no [graph] stage, or it did not run.</p>\n"),
-    }
-    h.push_str("</section>\n</body></html>\n");
-
-    crate::lake::write_atomic(path, h.as_bytes()).map_err(|e| ReportError::Io { path: path.to_path_buf(), message: e.to_string() })?;
-    Ok(summary)
+        None => {
+            h.push_str("<p class=\"note\">The pipeline has no [graph] stage, or it did not run.</p>\n");
+            false
+        }
+    };
+    h.push_str("</section>\n");
+    shown
 }
 
 #[cfg(test)]

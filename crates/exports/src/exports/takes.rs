@@ -48,7 +48,7 @@ pub struct Problem {
 pub struct SourceIndex {
     /// Canonical joint indices by sequence id (`joint_maps`).
     pub joint_maps: HashMap<String, [usize; CANONICAL_COUNT]>,
-    /// Manifest rows by source path.
+    /// Manifest rows by file identity (`source_key`).
     pub manifest: BTreeMap<String, ManifestRow>,
 }
 
@@ -69,7 +69,7 @@ pub fn load_file(infos: &[&SequenceInfo], sources: &SourceIndex) -> Result<Vec<(
     let Some(first) = infos.first() else { return Ok(Vec::new()) };
     let path = first.source_path.as_str();
     let joint_maps = &sources.joint_maps;
-    let read = sources.manifest.get(path).map(ManifestRow::read_options).unwrap_or_default();
+    let read = sources.manifest.get(&first.source_key).map(ManifestRow::read_options).unwrap_or_default();
     let problem = |stage: &str, message: String| Problem { path: path.to_string(), stage: stage.to_string(), message };
     let format = Format::from_path(Path::new(path)).ok_or_else(|| problem("read", "not a .bvh, .gltf or .glb path".into()))?;
     let member = path.contains("!/");

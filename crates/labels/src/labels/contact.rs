@@ -70,55 +70,112 @@ pub const SOURCE: &str = "auto:contact-v1";
 /// What the `annotator` column says for automatic labels.
 pub const ANNOTATOR: &str = "motionlake";
 
-/// The thresholds of the definition; see the module doc for their roles.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The thresholds of the definition; see the module doc for their roles. A pipeline's
+/// `[labels.contact]` table and the flags of `labels auto` and `labels explain` (leg lengths `L`
+/// and seconds, never frames or file units); [`ContactParams::validate`] checks them.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields, default)]
 pub struct ContactParams {
     /// Percentile (0..100) of a foot point's height over the take taken as its rest height.
+    #[arg(long, value_name = "P", default_value_t = CONTACT_V1.floor_percentile)]
     pub floor_percentile: f32,
     /// Entering contact: height above rest, in leg lengths.
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V1.height_on)]
     pub height_on: f32,
     /// Staying in contact: height above rest, in leg lengths.
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V1.height_off)]
     pub height_off: f32,
     /// Entering contact: point speed, in leg lengths per second.
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V1.speed_on)]
     pub speed_on: f32,
     /// Staying in contact: point speed, in leg lengths per second.
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V1.speed_off)]
     pub speed_off: f32,
     /// Half-width of the central difference for point speeds, in seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.speed_window_s)]
     pub speed_window_s: f32,
     /// Shortest contact kept, in seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.min_contact_s)]
     pub min_contact_s: f32,
     /// Shortest swing kept, in seconds (shorter gaps in a contact are filled).
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.min_swing_s)]
     pub min_swing_s: f32,
     /// Standing: root speed limit, in leg lengths per second.
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V1.stand_root_speed)]
     pub stand_root_speed: f32,
     /// Half-width of the central difference for the root speed, in seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.root_window_s)]
     pub root_window_s: f32,
     /// Shortest standing, in seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.stand_min_s)]
     pub stand_min_s: f32,
     /// Turn: least heading change over the step, in degrees.
+    #[arg(long, value_name = "DEGREES", default_value_t = CONTACT_V1.turn_min_deg)]
     pub turn_min_deg: f32,
     /// Turn: most root travel over the step, in leg lengths.
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V1.turn_max_travel)]
     pub turn_max_travel: f32,
 }
 
+/// The thresholds of `contact-v1`.
+pub const CONTACT_V1: ContactParams = ContactParams {
+    floor_percentile: 5.0,
+    height_on: 0.06,
+    height_off: 0.10,
+    speed_on: 0.6,
+    speed_off: 1.0,
+    speed_window_s: 0.025,
+    min_contact_s: 0.06,
+    min_swing_s: 0.1,
+    stand_root_speed: 0.15,
+    root_window_s: 0.1,
+    stand_min_s: 0.3,
+    turn_min_deg: 45.0,
+    turn_max_travel: 0.5,
+};
+
 impl Default for ContactParams {
     fn default() -> Self {
-        ContactParams {
-            floor_percentile: 5.0,
-            height_on: 0.06,
-            height_off: 0.10,
-            speed_on: 0.6,
-            speed_off: 1.0,
-            speed_window_s: 0.025,
-            min_contact_s: 0.06,
-            min_swing_s: 0.1,
-            stand_root_speed: 0.15,
-            root_window_s: 0.1,
-            stand_min_s: 0.3,
-            turn_min_deg: 45.0,
-            turn_max_travel: 0.5,
+        CONTACT_V1
+    }
+}
+
+impl ContactParams {
+    /// Checks that every threshold can be used: finite, in range, and each hysteresis pair
+    /// ordered (entering contact is at least as strict as staying in it).
+    pub fn validate(&self) -> Result<(), crate::config::ConfigError> {
+        let bad = |key: &'static str, message: String| crate::config::ConfigError::new("labels", key, message);
+        let positive: [(&'static str, f32); 11] = [
+            ("contact.height_on", self.height_on),
+            ("contact.height_off", self.height_off),
+            ("contact.speed_on", self.speed_on),
+            ("contact.speed_off", self.speed_off),
+            ("contact.speed_window_s", self.speed_window_s),
+            ("contact.min_contact_s", self.min_contact_s),
+            ("contact.min_swing_s", self.min_swing_s),
+            ("contact.stand_root_speed", self.stand_root_speed),
+            ("contact.root_window_s", self.root_window_s),
+            ("contact.stand_min_s", self.stand_min_s),
+            ("contact.turn_max_travel", self.turn_max_travel),
+        ];
+        for (key, v) in positive {
+            if !(v.is_finite() && v > 0.0 && v <= 1000.0) {
+                return Err(bad(key, format!("must be above 0 and at most 1000, not {v}")));
+            }
         }
+        if !(self.floor_percentile.is_finite() && (0.0..=100.0).contains(&self.floor_percentile)) {
+            return Err(bad("contact.floor_percentile", format!("must be a percentile, 0 to 100, not {}", self.floor_percentile)));
+        }
+        if !(self.turn_min_deg.is_finite() && self.turn_min_deg > 0.0 && self.turn_min_deg <= 360.0) {
+            return Err(bad("contact.turn_min_deg", format!("must be above 0 and at most 360 degrees, not {}", self.turn_min_deg)));
+        }
+        if self.height_on > self.height_off {
+            return Err(bad("contact.height_on", format!("({}) must not be above height_off ({}): entering contact is the stricter test", self.height_on, self.height_off)));
+        }
+        if self.speed_on > self.speed_off {
+            return Err(bad("contact.speed_on", format!("({}) must not be above speed_off ({}): entering contact is the stricter test", self.speed_on, self.speed_off)));
+        }
+        Ok(())
     }
 }
 
@@ -753,11 +810,12 @@ pub fn label_takes(
 ///
 /// With `only`, the source's rows for other takes are kept.
 pub fn label_lake(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>) -> Result<AutoSummary, LabelError> {
-    label_lake_with(lake, params, only, false)
+    label_lake_with(lake, params, SOURCE, only, false)
 }
 
-/// [`label_lake`], or with `dry_run` only the reports.
-pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>, dry_run: bool) -> Result<AutoSummary, LabelError> {
+/// [`label_lake`] with the labels written under `source` (thresholds other than `contact-v1`'s
+/// need a name of their own), or with `dry_run` only the reports.
+pub fn label_lake_with(lake: &Lake, params: &ContactParams, source: &str, only: Option<&HashSet<String>>, dry_run: bool) -> Result<AutoSummary, LabelError> {
     // Held from the first read of a take to the publication (see `table::replace_source_locked`).
     let lock = if dry_run { None } else { Some(lake.lock()?) };
     let lake = &lake.live();
@@ -781,7 +839,7 @@ pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSe
             unlabelled_frames: labels.analysis.frames().saturating_sub(covered),
         });
         for s in &labels.segments {
-            let mut row = LabelRow::new(info, SOURCE, s, &run_id);
+            let mut row = LabelRow::new(info, source, s, &run_id);
             row.annotator = Some(ANNOTATOR.to_string());
             rows.push(row);
         }
@@ -793,13 +851,13 @@ pub fn label_lake_with(lake: &Lake, params: &ContactParams, only: Option<&HashSe
             // Keep this source's rows for the takes not relabelled now.
             let keep = table::read_rows(lake, table::LABELS_TABLE)?
                 .into_iter()
-                .filter(|r| r.source == SOURCE && !o.contains(&r.sequence_id));
+                .filter(|r| r.source == source && !o.contains(&r.sequence_id));
             rows.extend(keep);
         }
-        Some(table::replace_source_locked(lake, lock, SOURCE, rows, &run_id)?)
+        Some(table::replace_source_locked(lake, lock, source, rows, &run_id)?)
         }
     };
-    Ok(AutoSummary { source: SOURCE.to_string(), takes, skipped, written })
+    Ok(AutoSummary { source: source.to_string(), takes, skipped, written })
 }
 
 #[cfg(test)]

@@ -312,7 +312,29 @@ pub fn evaluate_sources(
 ) -> Result<Report, LabelError> {
     let (reference, refs) = table::read_source_named(lake, reference)?;
     let (candidate, cands) = table::read_source_named(lake, candidate)?;
-    let sequences: BTreeMap<String, usize> = read::sequences(lake)?.into_iter().map(|s| (s.sequence_id, s.frame_count)).collect();
+    let frame_counts: BTreeMap<String, usize> = read::sequences(lake)?.into_iter().map(|s| (s.sequence_id, s.frame_count)).collect();
+    evaluate_segments(Labelled { name: &reference, by_take: &refs }, Labelled { name: &candidate, by_take: &cands }, &frame_counts, map, only)
+}
+
+/// One side of a comparison: a source's name and its segments by take.
+#[derive(Debug, Clone, Copy)]
+pub struct Labelled<'a> {
+    /// The source, as [`Report`] names it.
+    pub name: &'a SourceRef,
+    /// Its segments by sequence id.
+    pub by_take: &'a BTreeMap<String, Vec<Segment>>,
+}
+
+/// [`evaluate_sources`] over segments already read: `frame_counts` gives each take's length.
+pub fn evaluate_segments(
+    reference: Labelled,
+    candidate: Labelled,
+    frame_counts: &BTreeMap<String, usize>,
+    map: &LabelMap,
+    only: Option<&HashSet<String>>,
+) -> Result<Report, LabelError> {
+    let (refs, cands, sequences) = (reference.by_take, candidate.by_take, frame_counts);
+    let (reference, candidate) = (reference.name, candidate.name);
     let wanted = |id: &String| only.is_none_or(|o| o.contains(id));
     let only_in_reference = refs.keys().filter(|k| wanted(k) && !cands.contains_key(*k)).cloned().collect();
     let only_in_candidate = cands.keys().filter(|k| wanted(k) && !refs.contains_key(*k)).cloned().collect();

@@ -547,6 +547,7 @@ mod tests {
         vec![SequenceInfo {
             sequence_id: "id-a".into(),
             source_path: "corpus/a.bvh".into(),
+            source_key: "corpus/a.bvh".into(),
             clip: String::new(),
             format: "bvh".into(),
             ok: true,

@@ -38,6 +38,7 @@
 //! # Ok(()) }
 //! ```
 
+pub mod config;
 pub mod contact;
 pub mod eval;
 pub mod import;

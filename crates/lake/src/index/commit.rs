@@ -7,19 +7,25 @@
 //! killed half way can simply be run again.
 //!
 //! Commits of runs that staged at the same time do not need each other's plans: everything is
-//! keyed by source path. A commit retracts the rows of every file it read or found deleted,
-//! whoever wrote them, so the last commit of a file wins and no file's rows are ever doubled;
-//! files it did not read keep whatever the lake has when it commits.
+//! keyed by the file's identity (`source_key`). A commit retracts the rows of every file it read
+//! or found deleted, whoever wrote them, so the last commit of a file wins and no file's rows are
+//! ever doubled; files it did not read keep whatever the lake has when it commits.
+//!
+//! A commit also keeps every take's identity true: rows of a relocated file get its new path,
+//! and a row whose id is not the one its identity gives (written before identities existed, or
+//! relocated to another identity) gets the right id, in every table keyed by take. A row that
+//! the manifest places elsewhere than the row says (one file indexed under two spellings of its
+//! ROOT before identities existed) is a stale twin, and goes.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, BooleanArray, StringArray};
 
-use super::{sequence_id, staging, IndexError, IndexSummary, ShardPlan, TABLES};
+use super::{sequence_id, staging, IndexError, IndexSummary, Relocation, ShardPlan, TABLES};
 use crate::lake::clock::new_run_id;
 use crate::lake::manifest::{self, ManifestRow, MANIFEST};
-use crate::lake::retract::carry_without;
+use crate::lake::retract::{carry_changed, RowChanges};
 use crate::lake::{file_batches, read, Lake, LakeError, TableSchema, WriteLock, META_DIR};
 
 /// The plan file a stage writes last; a shard directory without it is incomplete.
@@ -117,12 +123,23 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     // another run that committed the same file since these shards were planned loses its copy
     // of the file's rows to this one, so each file's rows are there once. (Touched files, whose
     // rows stay, are not in it.)
-    let retract_paths: HashSet<&str> = shards.iter().flat_map(|s| s.plan.retract.iter().map(String::as_str)).collect();
-    let old_sequences = read::sequences(&lake)?;
-    let mut retract_ids: HashSet<String> =
-        old_sequences.iter().filter(|s| retract_paths.contains(s.source_path.as_str())).map(|s| s.sequence_id.clone()).collect();
-    // Error rows of unreadable entries have no clip; their ids follow from the path alone.
-    retract_ids.extend(retract_paths.iter().map(|p| sequence_id(p, "")));
+    let retract_keys: HashSet<&str> = shards.iter().flat_map(|s| s.plan.retract.iter().map(String::as_str)).collect();
+    let manifest_rows = final_manifest(&lake, &shards, &Relocations::of(&shards))?;
+    let mut fresh_ids: HashSet<String> = HashSet::new();
+    for shard in &shards {
+        for path in parquet_files(&shard.dir.join("sequences"))? {
+            for batch in file_batches(&path)? {
+                let batch = batch?;
+                let ids = string_column(&batch, "sequences", "sequence_id")?;
+                fresh_ids.extend((0..ids.len()).map(|i| ids.value(i).to_string()));
+            }
+        }
+    }
+    let old_sequences = read::take_identities(&lake)?;
+    let relocations = Relocations::of(&shards);
+    let changes = take_changes(&old_sequences, &retract_keys, &relocations, &manifest_rows, &fresh_ids);
+    let renamed: HashMap<String, Vec<(&'static str, String)>> =
+        changes.rows.iter().filter_map(|(old, row)| row.iter().find(|(c, _)| *c == "sequence_id").map(|id| (old.clone(), vec![id.clone()]))).collect();
 
     for table in &tables {
         if table == "skeletons" || table == MANIFEST {
@@ -130,7 +147,10 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
         }
         let schema = TableSchema::load(table)?;
         let mut writer = snapshot.writer(&schema, "kept");
-        carry_without(&snapshot, table, &lake.table_files(table)?, "sequence_id", &retract_ids, &mut writer)?;
+        // `sequences` gets every changed column; the other tables only the new ids.
+        let set = if table == "sequences" { &changes.rows } else { &renamed };
+        let row_changes = RowChanges { drop: Some(&changes.drop), set: Some(set) };
+        carry_changed(&snapshot, table, &lake.table_files(table)?, "sequence_id", &row_changes, &mut writer)?;
         writer.finish()?;
         if TABLES.contains(&table.as_str()) {
             for shard in &shards {
@@ -142,7 +162,7 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     // Skeletons: the ones still used, each once (shards may have met the same rig).
     let mut used: HashSet<String> = old_sequences
         .iter()
-        .filter(|s| !retract_ids.contains(&s.sequence_id) && !s.skeleton_id.is_empty())
+        .filter(|s| !changes.drop.contains(&s.sequence_id) && !s.skeleton_id.is_empty())
         .map(|s| s.skeleton_id.clone())
         .collect();
     for shard in &shards {
@@ -178,18 +198,8 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     }
     writer.finish()?;
 
-    // Manifest: old rows of untouched files, plus every row the shards made.
-    let mut rows: std::collections::BTreeMap<String, ManifestRow> = manifest::read(&lake)?;
-    for shard in &shards {
-        for path in &shard.plan.deleted {
-            rows.remove(path);
-        }
-        for row in &shard.plan.manifest {
-            rows.insert(row.source_path.clone(), row.clone());
-        }
-    }
     let schema = TableSchema::load(MANIFEST)?;
-    let rows: Vec<ManifestRow> = rows.into_values().collect();
+    let rows: Vec<ManifestRow> = manifest_rows.into_values().collect();
     let batch = manifest::batch(&schema.arrow(), &rows).map_err(|_| LakeError::SchemaMismatch { table: MANIFEST.into() })?;
     let mut writer = snapshot.writer(&schema, "0");
     writer.write(&batch)?;
@@ -207,8 +217,107 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     summary.run_id = run_id;
     summary.shard = if shards.len() == 1 { shards[0].plan.shard.clone() } else { format!("{} shards", shards.len()) };
     summary.skeletons = read::skeleton_ids(&lake)?.len() as u64;
+    summary.ids_renamed = renamed.len() as u64;
     summary.seconds = shards.iter().map(|s| s.plan.summary.seconds).fold(0.0, f64::max) + started.elapsed().as_secs_f64();
     Ok(summary)
+}
+
+/// The manifest after the shards: old rows of untouched files (relocated where a shard found
+/// them elsewhere), less the deleted ones, plus every row the shards made.
+fn final_manifest(lake: &Lake, shards: &[Staged], relocations: &Relocations) -> Result<BTreeMap<String, ManifestRow>, IndexError> {
+    let mut rows = BTreeMap::new();
+    for (key, row) in manifest::read(lake)? {
+        let moved = relocations.find(&key);
+        match moved {
+            Some((r, (to_key, to_path))) => {
+                rows.insert(to_key.clone(), ManifestRow { source_key: to_key, source_path: to_path, root: r.to_root.clone(), ..row });
+            }
+            None => {
+                rows.entry(key).or_insert(row);
+            }
+        }
+    }
+    for shard in shards {
+        for key in &shard.plan.deleted {
+            rows.remove(key);
+        }
+        for row in &shard.plan.manifest {
+            rows.insert(row.source_key.clone(), row.clone());
+        }
+    }
+    Ok(rows)
+}
+
+/// The shards' relocations by the identity they move, so a row finds its own in one lookup per
+/// archive level (a nightly remount relocates every file).
+struct Relocations<'a>(HashMap<&'a str, &'a Relocation>);
+
+impl<'a> Relocations<'a> {
+    fn of(shards: &'a [Staged]) -> Relocations<'a> {
+        Relocations(shards.iter().flat_map(|s| s.plan.relocate.iter()).map(|r| (r.from_key.as_str(), r)).collect())
+    }
+
+    /// The relocation that moves the row with identity `key` (its own, or its archive's), and
+    /// the row's new (key, path).
+    fn find(&self, key: &str) -> Option<(&'a Relocation, (String, String))> {
+        let mut outer = key;
+        loop {
+            if let Some(r) = self.0.get(outer) {
+                return r.apply(key).map(|to| (*r, to));
+            }
+            outer = &outer[..outer.rfind("!/")?];
+        }
+    }
+}
+
+/// How the published takes change at a commit.
+#[derive(Debug, Default)]
+struct TakeChanges {
+    /// Ids whose rows go, in every table.
+    drop: HashSet<String>,
+    /// By (old) id, the `sequences` columns that change.
+    rows: HashMap<String, Vec<(&'static str, String)>>,
+}
+
+/// Decides, for every published take, whether it goes (its file was read again or deleted, or
+/// it is a stale twin) or changes (relocated, a new id, or an identity to record), so that every
+/// kept row's id is the one its identity gives, once.
+fn take_changes(
+    old: &[read::TakeIdentity],
+    retract_keys: &HashSet<&str>,
+    relocations: &Relocations,
+    manifest: &BTreeMap<String, ManifestRow>,
+    fresh_ids: &HashSet<String>,
+) -> TakeChanges {
+    let mut changes = TakeChanges::default();
+    // Error rows of unreadable entries have no clip; their ids follow from the identity alone.
+    changes.drop.extend(retract_keys.iter().map(|k| sequence_id(k, "")));
+    let mut kept_ids: HashSet<String> = HashSet::new();
+    for take in old {
+        if retract_keys.contains(take.source_key.as_str()) {
+            changes.drop.insert(take.sequence_id.clone());
+            continue;
+        }
+        let moved = relocations.find(&take.source_key);
+        let (key, path, root) = match &moved {
+            Some((r, (key, path))) => (key.as_str(), path.as_str(), r.to_root.as_str()),
+            None => (take.source_key.as_str(), take.source_path.as_str(), take.root.as_str()),
+        };
+        let id = sequence_id(key, &take.clip);
+        let stale = manifest.get(key).is_some_and(|m| m.source_path != path);
+        if stale || fresh_ids.contains(&id) || !kept_ids.insert(id.clone()) {
+            changes.drop.insert(take.sequence_id.clone());
+            continue;
+        }
+        if moved.is_some() || id != take.sequence_id || !take.key_recorded {
+            let mut set = vec![("source_path", path.to_string()), ("source_key", key.to_string()), ("root", root.to_string())];
+            if id != take.sequence_id {
+                set.push(("sequence_id", id));
+            }
+            changes.rows.insert(take.sequence_id.clone(), set);
+        }
+    }
+    changes
 }
 
 fn string_column<'a>(batch: &'a arrow_array::RecordBatch, table: &str, name: &str) -> Result<&'a StringArray, LakeError> {
@@ -244,6 +353,7 @@ impl IndexSummary {
         self.files_unchanged += other.files_unchanged;
         self.files_touched += other.files_touched;
         self.files_deleted += other.files_deleted;
+        self.files_moved += other.files_moved;
         self.known_failures.extend(other.known_failures.iter().cloned());
         self.known_failures.sort();
         self.files_ok += other.files_ok;

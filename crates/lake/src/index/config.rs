@@ -117,8 +117,12 @@ impl IndexConfig {
         if self.roots.is_empty() {
             return Err(bad("roots", "is empty: name at least one directory or file".into()).without_flag());
         }
-        if let Err(crate::crawl::MissingRoot(root)) = crate::crawl::check_roots(&self.roots) {
-            return Err(bad("roots", format!("names {}, which does not exist", root.display())).without_flag());
+        match crate::crawl::check_roots(&self.roots) {
+            Err(crate::crawl::RootError::Missing(root)) => {
+                return Err(bad("roots", format!("names {}, which does not exist", root.display())).without_flag());
+            }
+            Err(clash) => return Err(bad("roots", clash.to_string()).without_flag()),
+            Ok(()) => {}
         }
         if !(self.gltf_fps.is_finite() && self.gltf_fps > 0.0 && self.gltf_fps <= 10_000.0) {
             return Err(bad("gltf_fps", format!("must be a positive number up to 10000, not {}", self.gltf_fps)));

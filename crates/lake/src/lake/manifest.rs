@@ -1,7 +1,9 @@
 //! The `manifest` table: what every source file was when `index` last read it.
 //!
 //! It is what makes `index` incremental: a file with the size and mtime its row records is not
-//! read again, a changed one is re-read, and one gone from its root is retracted.
+//! read again, a changed one is re-read, and one gone from its root is retracted. Rows are keyed
+//! by the file's identity (`source_key`), not its path, so an archive found under another mount
+//! point is recognised and its paths are rewritten instead of its files read again.
 
 use std::collections::BTreeMap;
 use std::sync::Arc;
@@ -21,8 +23,10 @@ pub const MANIFEST: &str = "manifest";
 /// One `manifest` row.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ManifestRow {
-    /// `sequences.source_path`.
+    /// `sequences.source_path`: where it was last found.
     pub source_path: String,
+    /// `sequences.source_key`: what it is.
+    pub source_key: String,
     /// The ROOT it was found under.
     pub root: String,
     /// Bytes when last read.
@@ -71,12 +75,14 @@ impl ManifestRow {
     }
 }
 
-/// Every manifest row by source path (empty for a lake that has none yet).
+/// Every manifest row by identity, `source_key` (empty for a lake that has none yet). Rows
+/// written before identities were recorded get the key a crawl of their ROOT would give.
 pub fn read(lake: &Lake) -> Result<BTreeMap<String, ManifestRow>, LakeError> {
     let mut out = BTreeMap::new();
     for b in lake.read_table(MANIFEST)? {
         let t = MANIFEST;
         let path = column::<StringArray>(&b, t, "source_path")?;
+        let keys = super::read::SourceKeys::of(&b, t)?;
         let root = column::<StringArray>(&b, t, "root")?;
         let size = column::<Int64Array>(&b, t, "size")?;
         let mtime = column::<Int64Array>(&b, t, "mtime")?;
@@ -90,6 +96,7 @@ pub fn read(lake: &Lake) -> Result<BTreeMap<String, ManifestRow>, LakeError> {
         for i in 0..b.num_rows() {
             let row = ManifestRow {
                 source_path: text(path, i),
+                source_key: keys.key(i).0,
                 root: text(root, i),
                 size: size.value(i),
                 mtime: mtime.value(i),
@@ -100,7 +107,7 @@ pub fn read(lake: &Lake) -> Result<BTreeMap<String, ManifestRow>, LakeError> {
                 read_options: read_options.filter(|c| c.is_valid(i)).map(|c| c.value(i).to_string()),
                 last_run: text(last_run, i),
             };
-            out.insert(row.source_path.clone(), row);
+            out.insert(row.source_key.clone(), row);
         }
     }
     Ok(out)
@@ -113,6 +120,7 @@ pub fn batch(schema: &SchemaRef, rows: &[ManifestRow]) -> Result<RecordBatch, Ar
         schema,
         vec![
             ("source_path", strings(|r| &r.source_path)),
+            ("source_key", strings(|r| &r.source_key)),
             ("root", strings(|r| &r.root)),
             ("size", Arc::new(Int64Array::from_iter_values(rows.iter().map(|r| r.size)))),
             ("mtime", Arc::new(Int64Array::from_iter_values(rows.iter().map(|r| r.mtime)))),

@@ -18,6 +18,8 @@ pub struct SequenceInfo {
     pub sequence_id: String,
     /// Path as crawled.
     pub source_path: String,
+    /// The file's identity ([`crate::crawl::source_key`]).
+    pub source_key: String,
     /// glTF animation name or empty.
     pub clip: String,
     /// 'bvh' or 'gltf'.
@@ -80,6 +82,7 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
         let t = "sequences";
         let id = column::<StringArray>(&b, t, "sequence_id")?;
         let path = column::<StringArray>(&b, t, "source_path")?;
+        let keys = SourceKeys::of(&b, t)?;
         let clip = column::<StringArray>(&b, t, "clip")?;
         let format = column::<StringArray>(&b, t, "format")?;
         let status = column::<StringArray>(&b, t, "status")?;
@@ -93,6 +96,7 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
             out.push(SequenceInfo {
                 sequence_id: text(id, i),
                 source_path: text(path, i),
+                source_key: keys.key(i).0,
                 clip: text(clip, i),
                 format: text(format, i),
                 ok,
@@ -105,6 +109,77 @@ pub fn sequences(lake: &Lake) -> Result<Vec<SequenceInfo>, LakeError> {
         }
     }
     out.sort_by(|a, b| a.sequence_id.cmp(&b.sequence_id));
+    Ok(out)
+}
+
+/// The `source_key` column of a `sequences` or `manifest` batch. Part files written before it
+/// existed lack it; their keys follow from `root` and `source_path` as a crawl makes them today.
+pub(crate) struct SourceKeys<'a> {
+    recorded: Option<&'a StringArray>,
+    root: &'a StringArray,
+    path: &'a StringArray,
+}
+
+impl<'a> SourceKeys<'a> {
+    pub(crate) fn of(batch: &'a RecordBatch, table: &str) -> Result<SourceKeys<'a>, LakeError> {
+        Ok(SourceKeys {
+            recorded: batch.column_by_name("source_key").and_then(|c| c.as_any().downcast_ref::<StringArray>()),
+            root: column::<StringArray>(batch, table, "root")?,
+            path: column::<StringArray>(batch, table, "source_path")?,
+        })
+    }
+
+    /// Row `i`'s key, and whether it was recorded (false: derived from an old row).
+    pub(crate) fn key(&self, i: usize) -> (String, bool) {
+        match self.recorded.filter(|c| c.is_valid(i) && !c.value(i).is_empty()) {
+            Some(c) => (c.value(i).to_string(), true),
+            None => (crate::crawl::recorded_source_key(&text(self.root, i), &text(self.path, i)), false),
+        }
+    }
+}
+
+/// What identifies one `sequences` row, for the index commit: where it is, what it is, and
+/// whether its identity was recorded or is derived from a row older than identities.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TakeIdentity {
+    /// Its id.
+    pub sequence_id: String,
+    /// `source_path`.
+    pub source_path: String,
+    /// `root`.
+    pub root: String,
+    /// `source_key` (derived when not recorded).
+    pub source_key: String,
+    /// False for a row written before `source_key` existed.
+    pub key_recorded: bool,
+    /// `clip`.
+    pub clip: String,
+    /// `skeleton_id` (empty when none).
+    pub skeleton_id: String,
+}
+
+/// The identity columns of every `sequences` row, in table order.
+pub fn take_identities(lake: &Lake) -> Result<Vec<TakeIdentity>, LakeError> {
+    let t = "sequences";
+    let mut out = Vec::new();
+    for b in lake.read_table(t)? {
+        let id = column::<StringArray>(&b, t, "sequence_id")?;
+        let keys = SourceKeys::of(&b, t)?;
+        let clip = column::<StringArray>(&b, t, "clip")?;
+        let skel = column::<StringArray>(&b, t, "skeleton_id")?;
+        for i in 0..b.num_rows() {
+            let (source_key, key_recorded) = keys.key(i);
+            out.push(TakeIdentity {
+                sequence_id: text(id, i),
+                source_path: text(keys.path, i),
+                root: text(keys.root, i),
+                source_key,
+                key_recorded,
+                clip: text(clip, i),
+                skeleton_id: text(skel, i),
+            });
+        }
+    }
     Ok(out)
 }
 

@@ -29,6 +29,8 @@ pub struct SequenceRow {
     pub sequence_id: String,
     /// Path as crawled.
     pub source_path: String,
+    /// The file's identity ([`crate::crawl::source_key`]).
+    pub source_key: String,
     /// The ROOT it was found under.
     pub root: String,
     /// glTF animation name or empty.
@@ -127,6 +129,7 @@ pub fn sequences_batch(schema: &SchemaRef, rows: &[SequenceRow]) -> Result<Recor
         vec![
             ("sequence_id", strings(rows.iter().map(|r| Some(r.sequence_id.as_str())))),
             ("source_path", strings(rows.iter().map(|r| Some(r.source_path.as_str())))),
+            ("source_key", strings(rows.iter().map(|r| Some(r.source_key.as_str())))),
             ("root", strings(rows.iter().map(|r| Some(r.root.as_str())))),
             ("clip", strings(rows.iter().map(|r| Some(r.clip.as_str())))),
             ("format", strings(rows.iter().map(|r| Some(r.format.as_str())))),

@@ -535,48 +535,61 @@ fn default_seed() -> u64 {
     1
 }
 
-/// What an experiment runs: `motionlake experiment`'s flags, and a pipeline's `[experiment]`
-/// table (pipelines/README.md documents each key).
-#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize)]
+/// What an experiment runs: `motionlake experiment`'s flags (clap flattens it), and a pipeline's
+/// `[experiment]` table (pipelines/README.md documents each key): one field, one default, for both.
+#[derive(Debug, Clone, PartialEq, Serialize, serde::Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct ExperimentSettings {
     /// The clean label source.
+    #[arg(long, value_name = "SOURCE", default_value = crate::labels::contact::SOURCE)]
     #[serde(default = "default_clean_source")]
     pub labels: String,
     /// Classes (built-in map or TOML file).
+    #[arg(long, value_name = "MAP", default_value = crate::labels::vocab::DEFAULT_MAP)]
     #[serde(default = "default_label_map")]
     pub label_map: String,
-    /// Networks, as [`ArchSpec::parse`] reads them.
+    /// Networks to compare, comma-separated (as [`ArchSpec::parse`] reads them).
+    #[arg(long = "arch", value_name = "ARCH", value_delimiter = ',', default_value = "dtfcn")]
     #[serde(default = "default_architectures")]
     pub architectures: Vec<String>,
-    /// Run the clean baseline.
+    /// Run the clean baseline (`--no-clean` leaves it out).
+    #[arg(long = "no-clean", action = clap::ArgAction::SetFalse, help = "Leave out the clean baseline.")]
     #[serde(default = "default_true")]
     pub clean: bool,
-    /// Random-noise levels in percent.
+    /// Random-noise levels in percent, comma-separated.
+    #[arg(long, value_name = "P", value_delimiter = ',')]
     #[serde(default)]
     pub random: Vec<f64>,
-    /// Boundary-noise half-widths n (windows of 2n + 1 frames).
+    /// Boundary-noise half-widths n (windows of 2n + 1 frames), comma-separated.
+    #[arg(long, value_name = "N", value_delimiter = ',')]
     #[serde(default)]
     pub boundary_noise: Vec<usize>,
-    /// Masked-boundary half-widths n.
+    /// Masked-boundary half-widths n, comma-separated.
+    #[arg(long, value_name = "N", value_delimiter = ',')]
     #[serde(default)]
     pub mask_boundaries: Vec<usize>,
     /// Folds (k-fold by take).
+    #[arg(long, value_name = "K", default_value_t = default_folds())]
     #[serde(default = "default_folds")]
     pub folds: usize,
     /// Epochs per training run.
+    #[arg(long, value_name = "N", default_value_t = default_epochs())]
     #[serde(default = "default_epochs")]
     pub epochs: usize,
     /// Takes per optimizer step.
+    #[arg(long, value_name = "N", default_value_t = default_batch())]
     #[serde(default = "default_batch")]
     pub batch: usize,
     /// Seed of weights, shuffling and folds.
+    #[arg(long, value_name = "N", default_value_t = default_seed())]
     #[serde(default = "default_seed")]
     pub seed: u64,
     /// Seed of the label noise.
+    #[arg(long, value_name = "N", default_value_t = default_seed())]
     #[serde(default = "default_seed")]
     pub noise_seed: u64,
-    /// Folder for the results: `comparison.md`, `comparison.json`, `accuracy-vs-noise.png`.
+    /// Write comparison.md, comparison.json and accuracy-vs-noise.png into this folder.
+    #[arg(long, short, value_name = "DIR")]
     #[serde(default)]
     pub output: Option<std::path::PathBuf>,
 }
