@@ -176,9 +176,11 @@ impl Pipeline {
     /// with the checks each stage's subcommand makes of its flags; nothing is read from the
     /// roots or written. The result carries what was read, so a run reads each file once.
     pub fn prepare(self) -> Result<PreparedPipeline, ConfigError> {
-        self.check_stages()?;
+        // In run order, so the first message is about the first stage that would fail.
         let index = self.index.options(0, self.strict, false)?;
+        self.check_stages()?;
         let graph = self.graph.as_ref().map(GraphConfig::options).transpose()?;
+        self.report_settings().validate()?;
         Ok(PreparedPipeline { pipeline: self, index, graph })
     }
 
@@ -187,18 +189,18 @@ impl Pipeline {
         self.clone().prepare().map(|_| ())
     }
 
-    /// The checks of the stages whose settings name no file to read.
+    /// The checks of `[labels]`, `[experiment]` and `[segment]`, which keep nothing they read.
     fn check_stages(&self) -> Result<(), ConfigError> {
-        if let Some(e) = &self.experiment {
-            e.validate().map_err(|e| ConfigError::new("experiment", "", e.to_string()))?;
-        }
         if let Some(l) = &self.labels {
             l.validate()?;
         }
-        if let Some(s) = &self.segment {
-            s.validate()?;
+        if let Some(e) = &self.experiment {
+            e.validate().map_err(|e| ConfigError::new("experiment", "", e.to_string()))?;
         }
-        self.report_settings().validate()
+        match &self.segment {
+            Some(s) => s.validate(),
+            None => Ok(()),
+        }
     }
 
     /// What the report shows: `[report]`, whose label source defaults to the one `[labels]`

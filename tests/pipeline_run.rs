@@ -85,7 +85,7 @@ fn bad_pipeline_files_fail_before_anything_runs() {
     let roots = toml_path(&common::sample_data().join("cmu"));
     let cases = [
         (write("key.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\nrootz = 1\n", toml_path(&lake))), "line 4"),
-        (write("stage.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[report]\n", toml_path(&lake))), "unknown field `report`"),
+        (write("stage.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[reports]\n", toml_path(&lake))), "unknown field `reports`"),
         (write("type.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\nimage_height = \"tall\"\n", toml_path(&lake))), "invalid type"),
         (write("frame.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\nlocal_frame = \"world\"\n", toml_path(&lake))), "unknown variant `world`"),
         (write("missing.toml", &format!("lake = \"{}\"\n[index]\nroots = [\"{roots}/nope\"]\n", toml_path(&lake))), "does not exist"),

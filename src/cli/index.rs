@@ -28,8 +28,8 @@ use super::EXIT_BAD_INPUT;
 /// e.g. `corpus/cmu/16_27.bvh` for ROOT `/mnt/mocap/corpus`), and take ids are made from that.
 /// The same archive indexed as `../corpus`, `/mnt/mocap/corpus` or `/Volumes/mocap/corpus` gives
 /// the same ids; after a move, unchanged files are not read again, only their paths rewritten.
-/// Two different archives with the same directory name are one archive to the lake: index
-/// one through a symbolic link of another name to keep both.
+/// Two different archives with the same directory name would be one archive to the lake: give
+/// each a name of its own as NAME=PATH (`studio-a=/mnt/a/mocap`), and use it on every run.
 ///
 /// Sharding: `--shard K/N` indexes only the files whose identity hash falls in shard K and stages
 /// them without publishing; once all N shards are staged (in any order, on any machines that
@@ -47,6 +47,8 @@ use super::EXIT_BAD_INPUT;
 ///   motionlake index ~/mocap --lake ~/lake
 ///
 ///   motionlake index archive/cmu archive/bandai --lake lake --jobs 2 --json
+///
+///   motionlake index studio-a=/mnt/a/mocap studio-b=/mnt/b/mocap --lake lake
 ///
 ///   for k in 1 2 3; do motionlake index ~/mocap --lake ~/lake --shard $k/3 & done; wait
 ///   motionlake commit --lake ~/lake

@@ -8,7 +8,8 @@
 //! Each file also gets its **identity**, `source_key`: the ROOT's own name joined with the path
 //! below ROOT (`corpus/cmu/16_27.bvh` for ROOT `/mnt/mocap/corpus` or `../corpus` alike). It is
 //! what sequence ids are made from, so an archive indexed from another mount point, another
-//! machine or another working directory keeps every id.
+//! machine or another working directory keeps every id. A ROOT given as `NAME=PATH` is named
+//! NAME instead ([`Root`]), which keeps apart two archives whose directories share a name.
 
 use std::path::{Path, PathBuf};
 
@@ -97,8 +98,10 @@ pub enum RootError {
     /// identities of their files would collide.
     #[error(
         "ROOTs {} and {} are both named '{name}', and a file's identity is its ROOT's name and its path below it, \
-         so their files would be taken for one another; index them in separate runs, or give one another name \
-         (a symbolic link named differently, used as the ROOT)",
+         so their files would be taken for one another; give each its own name as NAME=PATH (for example \
+         studio-a={} studio-b={})",
+        .first.display(),
+        .second.display(),
         .first.display(),
         .second.display()
     )]
@@ -143,6 +146,34 @@ pub fn source_key(root_name: &str, below: &str) -> String {
     }
 }
 
+/// A ROOT argument: where to crawl, and the name its files' identities start with.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Root {
+    /// Where to crawl.
+    pub path: PathBuf,
+    /// The name its files' identities start with.
+    pub name: String,
+}
+
+impl Root {
+    /// Reads a ROOT argument: `NAME=PATH` names the ROOT NAME when nothing exists at the whole
+    /// argument and NAME is a plain name (letters, digits, `.`, `_`, `-`, not only dots);
+    /// anything else is a path, named by [`root_name`].
+    pub fn parse(arg: &Path) -> Root {
+        let text = arg.to_string_lossy();
+        let named = text.split_once('=').filter(|(name, _)| {
+            !name.is_empty()
+                && name.chars().all(|c| c.is_ascii_alphanumeric() || "._-".contains(c))
+                && !name.chars().all(|c| c == '.')
+                && std::fs::symlink_metadata(arg).is_err()
+        });
+        match named {
+            Some((name, path)) => Root { path: PathBuf::from(path), name: name.to_string() },
+            None => Root { path: arg.to_path_buf(), name: root_name(arg) },
+        }
+    }
+}
+
 /// The identity of a row written before identities were recorded, from the ROOT and source
 /// path it recorded: the same key a crawl of that ROOT gives today. A relative ROOT such as `.`
 /// is resolved against the current directory, which is the best that is known of it.
@@ -159,17 +190,17 @@ pub fn recorded_source_key(root: &str, source_path: &str) -> String {
 /// different ones with the same name. The index stage's settings check the same way, so
 /// `run --check` refuses what a run would.
 pub fn check_roots(roots: &[PathBuf]) -> Result<(), RootError> {
-    if let Some(root) = roots.iter().find(|root| std::fs::metadata(root).is_err()) {
-        return Err(RootError::Missing(root.clone()));
+    let parsed: Vec<Root> = roots.iter().map(|r| Root::parse(r)).collect();
+    if let Some(root) = parsed.iter().find(|root| std::fs::metadata(&root.path).is_err()) {
+        return Err(RootError::Missing(root.path.clone()));
     }
-    let mut seen: Vec<(String, &PathBuf, Option<PathBuf>)> = Vec::new();
-    for root in roots {
-        let name = root_name(root);
-        let real = std::fs::canonicalize(root).ok();
-        if let Some((_, first, _)) = seen.iter().find(|(n, _, r)| *n == name && (r.is_none() || *r != real)) {
-            return Err(RootError::SameName { name, first: (*first).clone(), second: root.clone() });
+    let mut seen: Vec<(&Root, Option<PathBuf>)> = Vec::new();
+    for root in &parsed {
+        let real = std::fs::canonicalize(&root.path).ok();
+        if let Some((first, _)) = seen.iter().find(|(r, real_r)| r.name == root.name && (real_r.is_none() || *real_r != real)) {
+            return Err(RootError::SameName { name: root.name.clone(), first: first.path.clone(), second: root.path.clone() });
         }
-        seen.push((name, root, real));
+        seen.push((root, real));
     }
     Ok(())
 }
@@ -178,9 +209,9 @@ pub fn check_roots(roots: &[PathBuf]) -> Result<(), RootError> {
 pub fn crawl(roots: &[PathBuf]) -> Result<Crawl, RootError> {
     check_roots(roots)?;
     let mut crawl = Crawl::default();
-    for root in roots {
+    for Root { path: root, name } in roots.iter().map(|r| Root::parse(r)) {
+        let root = root.as_path();
         let root_shown = display_path(root);
-        let name = root_name(root);
         let key = |path: &Path| source_key(&name, &display_path(path.strip_prefix(root).unwrap_or(path)));
         for entry in walkdir::WalkDir::new(root).follow_links(false).sort_by_file_name() {
             let entry = match entry {
@@ -289,5 +320,24 @@ mod tests {
         }
         let twice = crawl(&[tmp.path().join("a/mocap"), tmp.path().join("a/../a/mocap/")]).unwrap();
         assert_eq!(twice.files.len(), 1, "one directory spelled two ways is crawled once");
+        // Named, the two archives called mocap are two archives.
+        let arg = |name: &str, dir: &str| PathBuf::from(format!("{name}={}", tmp.path().join(dir).display()));
+        let named = crawl(&[arg("studio-a", "a/mocap"), arg("studio-b", "b/mocap")]).unwrap();
+        let keys: Vec<&str> = named.files.iter().map(|f| f.source_key.as_str()).collect();
+        assert_eq!(keys, ["studio-a/sub/x.bvh", "studio-b/y.bvh"]);
+        assert_eq!(named.files[0].root, crate::crawl::display_path(&tmp.path().join("a/mocap")), "root is where, the key says what");
+    }
+
+    #[test]
+    fn name_equals_path_names_a_root_unless_the_whole_argument_is_a_path() {
+        let tmp = tempfile::tempdir().unwrap();
+        let odd = tmp.path().join("x=y");
+        std::fs::create_dir_all(&odd).unwrap();
+        assert_eq!(Root::parse(&odd), Root { path: odd.clone(), name: "x=y".into() }, "a directory called x=y is a path");
+        let named = Root::parse(Path::new("cmu-2024=/mnt/mocap/cmu"));
+        assert_eq!(named, Root { path: PathBuf::from("/mnt/mocap/cmu"), name: "cmu-2024".into() });
+        assert_eq!(Root::parse(Path::new("a/b=c")).name, "b=c", "a name has no '/': the argument is a path");
+        assert_eq!(Root::parse(Path::new("..=x")).name, "..=x", "dots alone are not a name");
+        assert!(matches!(check_roots(&[PathBuf::from("n=/nope/at/all")]), Err(RootError::Missing(p)) if p == Path::new("/nope/at/all")));
     }
 }

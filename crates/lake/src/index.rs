@@ -306,7 +306,7 @@ pub(crate) struct ShardPlan {
     index: u32,
     /// The manifest version it planned against ([`manifest::fingerprint`]).
     fingerprint: String,
-    /// The names of the roots it crawled ([`crawl::root_name`]).
+    /// The names of the roots it crawled ([`crawl::Root`]).
     roots: Vec<String>,
     /// Identities whose rows every table must drop (read again, deleted, or unreadable).
     retract: Vec<String>,
@@ -405,7 +405,7 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
     let known = manifest::read(lake)?;
     let settings = options.settings_hash();
     let read_options = ReadOptions { decode: options.decode, archive: options.archive }.to_json();
-    let root_names: Vec<String> = roots.iter().map(|r| crawl::root_name(r)).collect();
+    let root_names: Vec<String> = roots.iter().map(|r| crawl::Root::parse(r).name).collect();
     let crawled: HashSet<&str> =
         crawl.files.iter().map(|f| f.source_key.as_str()).chain(crawl.problems.iter().map(|p| p.source_key.as_str())).collect();
     // A file not known by its identity may be known by its path: the same file under a ROOT

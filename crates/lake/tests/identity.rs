@@ -196,6 +196,39 @@ fn two_different_roots_with_one_name_are_refused_before_anything_is_read() {
     assert_eq!(twice.takes, 4);
 }
 
+#[test]
+fn named_roots_keep_two_archives_of_one_name_apart_across_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let a = archive_in(&tmp.path().join("a"));
+    let b = archive_in(&tmp.path().join("b"));
+    let named = |name: &str, path: &Path| PathBuf::from(format!("{name}={}", path.display()));
+    let lake_dir = tmp.path().join("lake");
+    // Indexed in separate runs, each under its own name: neither replaces the other.
+    let first = index(&[named("studio-a", &a)], &lake_dir);
+    let second = index(&[named("studio-b", &b)], &lake_dir);
+    assert_eq!((first.takes, second.takes, second.files_deleted), (4, 4, 0));
+    let lake = Lake::open(&lake_dir).unwrap();
+    let all = takes(&lake);
+    assert_eq!(all.len(), 8);
+    assert!(all.keys().filter(|k| k.starts_with("studio-a/")).count() == 4 && all.keys().filter(|k| k.starts_with("studio-b/")).count() == 4, "{all:?}");
+    for (_, path, root) in all.values() {
+        assert!(root == &a.to_string_lossy() || root == &b.to_string_lossy(), "the ROOT column is the path: {root}");
+        assert!(path.starts_with(root.as_str()), "{path}");
+    }
+    assert_ids_follow_identities(&lake);
+    // Moved, studio-b keeps its name and its ids, and studio-a is left alone.
+    let moved = tmp.path().join("elsewhere");
+    fs::rename(&b, &moved).unwrap();
+    let again = index(&[named("studio-b", &moved)], &lake_dir);
+    assert_eq!((again.files, again.files_moved, again.files_deleted), (0, 3, 0), "{again:?}");
+    let after = takes(&lake);
+    assert_eq!(after.keys().collect::<Vec<_>>(), all.keys().collect::<Vec<_>>());
+    assert!(after.iter().all(|(k, v)| v.0 == all[k].0));
+    // Both at once are fine too.
+    let both = index(&[named("studio-a", &a), named("studio-b", &moved)], &lake_dir);
+    assert_eq!((both.files, both.files_unchanged), (0, 6));
+}
+
 /// Copies a directory tree, links as links (a lake's tables are links into its snapshot).
 fn copy_tree(from: &Path, to: &Path) {
     fs::create_dir_all(to).unwrap();

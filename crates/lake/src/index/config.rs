@@ -22,7 +22,9 @@ const STAGE: &str = "index";
 #[derive(Debug, Clone, PartialEq, Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct IndexConfig {
-    /// Directories (or single files) to crawl. Symlinks are not followed.
+    /// Directories (or single files) to crawl. Symlinks are not followed. A file's identity, and
+    /// so its take ids, is the ROOT's last path component and the path below it; `NAME=PATH`
+    /// names the ROOT NAME instead (two archives whose directories share a name need that).
     #[arg(required = true, value_name = "ROOT")]
     pub roots: Vec<PathBuf>,
 
