@@ -548,12 +548,12 @@ pub struct ExperimentSettings {
     #[arg(long, value_name = "MAP", default_value = crate::labels::vocab::DEFAULT_MAP)]
     #[serde(default = "default_label_map")]
     pub label_map: String,
-    /// Networks to compare, comma-separated (as [`ArchSpec::parse`] reads them).
+    /// Networks to compare, comma-separated (`motionlake train --help` describes each).
     #[arg(long = "arch", value_name = "ARCH", value_delimiter = ',', default_value = "dtfcn")]
     #[serde(default = "default_architectures")]
     pub architectures: Vec<String>,
     /// Run the clean baseline (`--no-clean` leaves it out).
-    #[arg(long = "no-clean", action = clap::ArgAction::SetFalse, help = "Leave out the clean baseline.")]
+    #[arg(long = "no-clean", action = clap::ArgAction::SetFalse, help = "Leave out the clean baseline")]
     #[serde(default = "default_true")]
     pub clean: bool,
     /// Random-noise levels in percent, comma-separated.
