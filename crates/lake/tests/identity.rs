@@ -162,6 +162,10 @@ fn a_moved_archive_keeps_every_id_and_no_file_is_read_again() {
     let gone = index(&[last_root], &lake_dir);
     assert_eq!(gone.files_deleted, 3, "{gone:?}");
     assert_eq!(takes(&lake).len(), 2);
+    // Skeletons are those the remaining takes use, each once.
+    let used: HashSet<String> = read::take_identities(&lake).unwrap().into_iter().map(|t| t.skeleton_id).collect();
+    let stored = read::skeleton_ids(&lake).unwrap();
+    assert_eq!(stored, used, "skeletons pruned to the takes left");
 }
 
 #[test]

@@ -124,19 +124,23 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     // of the file's rows to this one, so each file's rows are there once. (Touched files, whose
     // rows stay, are not in it.)
     let retract_keys: HashSet<&str> = shards.iter().flat_map(|s| s.plan.retract.iter().map(String::as_str)).collect();
-    let manifest_rows = final_manifest(&lake, &shards, &Relocations::of(&shards))?;
+    let relocations = Relocations::of(&shards);
+    let manifest_rows = final_manifest(&lake, &shards, &relocations)?;
+    // The shards' new takes, and the skeletons they use, in one pass over their sequences.
     let mut fresh_ids: HashSet<String> = HashSet::new();
+    let mut fresh_skeletons: HashSet<String> = HashSet::new();
     for shard in &shards {
         for path in parquet_files(&shard.dir.join("sequences"))? {
             for batch in file_batches(&path)? {
                 let batch = batch?;
                 let ids = string_column(&batch, "sequences", "sequence_id")?;
                 fresh_ids.extend((0..ids.len()).map(|i| ids.value(i).to_string()));
+                let skeletons = string_column(&batch, "sequences", "skeleton_id")?;
+                fresh_skeletons.extend((0..skeletons.len()).filter(|&i| skeletons.is_valid(i)).map(|i| skeletons.value(i).to_string()));
             }
         }
     }
     let old_sequences = read::take_identities(&lake)?;
-    let relocations = Relocations::of(&shards);
     let changes = take_changes(&old_sequences, &retract_keys, &relocations, &manifest_rows, &fresh_ids);
     let renamed: HashMap<String, Vec<(&'static str, String)>> =
         changes.rows.iter().filter_map(|(old, row)| row.iter().find(|(c, _)| *c == "sequence_id").map(|id| (old.clone(), vec![id.clone()]))).collect();
@@ -165,15 +169,7 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
         .filter(|s| !changes.drop.contains(&s.sequence_id) && !s.skeleton_id.is_empty())
         .map(|s| s.skeleton_id.clone())
         .collect();
-    for shard in &shards {
-        for path in parquet_files(&shard.dir.join("sequences"))? {
-            for batch in file_batches(&path)? {
-                let batch = batch?;
-                let ids = string_column(&batch, "sequences", "skeleton_id")?;
-                used.extend((0..ids.len()).filter(|&i| ids.is_valid(i)).map(|i| ids.value(i).to_string()));
-            }
-        }
-    }
+    used.extend(fresh_skeletons);
     let skeletons = TableSchema::load("skeletons")?;
     let mut writer = snapshot.writer(&skeletons, "kept");
     let mut sources = lake.table_files("skeletons")?;

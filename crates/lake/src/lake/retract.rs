@@ -79,20 +79,6 @@ fn file_has(path: &Path, key: &str, hit: &dyn Fn(&str) -> bool) -> Result<bool, 
     Ok(false)
 }
 
-/// True when some row of the part file has a `key` value in `drop` (reads only that column).
-pub fn file_has_any(path: &Path, key: &str, drop: &HashSet<String>) -> Result<bool, LakeError> {
-    if drop.is_empty() {
-        return Ok(false);
-    }
-    file_has(path, key, &|k| drop.contains(k))
-}
-
-/// Carries `files` of `table` into `snapshot`, leaving out every row whose `key` is in `drop`.
-/// Rewritten rows go through `writer` (the table's writer in this snapshot).
-pub fn carry_without(snapshot: &Snapshot, table: &str, files: &[PathBuf], key: &str, drop: &HashSet<String>, writer: &mut PartWriter) -> Result<Carried, LakeError> {
-    carry_changed(snapshot, table, files, key, &RowChanges { drop: Some(drop), set: None }, writer)
-}
-
 /// Carries `files` of `table` into `snapshot` with `changes` made: part files none of whose
 /// keys change are linked, the others are rewritten through `writer` in the writer's schema.
 pub fn carry_changed(snapshot: &Snapshot, table: &str, files: &[PathBuf], key: &str, changes: &RowChanges, writer: &mut PartWriter) -> Result<Carried, LakeError> {
