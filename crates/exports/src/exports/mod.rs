@@ -38,7 +38,9 @@
 
 pub mod builder;
 pub mod bvh_write;
+pub mod clips;
 pub mod config;
+pub mod glb;
 pub mod graph;
 pub mod morphable;
 pub mod node_map;
