@@ -19,6 +19,7 @@ pub use motionlake_model::{model, segments};
 pub use motionlake_exports::exports;
 pub use motionlake_random as random;
 pub use motionlake_viz as viz;
+pub use motionlake_view as view;
 pub mod pipeline;
 #[doc(hidden)]
 pub mod fuzzing;

@@ -4,37 +4,11 @@
 mod common;
 
 use std::fs;
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-/// Debian's Chromium, or None after a SKIP message; with MOTIONLAKE_REQUIRE_CHROMIUM=1 (set by
-/// `make test`, whose setup installs it) a missing browser fails the test.
-fn chromium() -> Option<PathBuf> {
-    for name in ["chromium", "chromium-browser"] {
-        if let Ok(out) = Command::new("which").arg(name).output() {
-            if out.status.success() {
-                return Some(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()));
-            }
-        }
-    }
-    if std::env::var_os("MOTIONLAKE_REQUIRE_CHROMIUM").is_some_and(|v| v == "1") {
-        panic!("MOTIONLAKE_REQUIRE_CHROMIUM=1 but chromium is not installed");
-    }
-    eprintln!("SKIP: chromium is not installed (make test installs Debian's chromium)");
-    None
-}
-
-fn headless(chromium: &Path, profile: &Path) -> Command {
-    let mut c = Command::new(chromium);
-    // The flags keep Chromium off the network (this machine has none) and out of the sandbox root refuses.
-    c.args(["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--hide-scrollbars"])
-        .arg(format!("--user-data-dir={}", profile.display()));
-    c
-}
+use std::path::Path;
 
 #[test]
 fn report_opens_in_chromium_with_every_section() {
-    let Some(browser) = chromium() else { return };
+    let Some(browser) = common::chromium() else { return };
     let Some(ort) = common::ort_lib_or_skip() else { return };
     let tmp = tempfile::tempdir().unwrap();
     // Sample takes plus one broken file, so the errors section has a row to link.
@@ -47,10 +21,10 @@ fn report_opens_in_chromium_with_every_section() {
     assert!(!html.contains("src=\"http") && !html.contains("href=\"http"), "self-contained: no network references");
 
     let url = format!("file://{}", fs::canonicalize(&report).unwrap().display());
-    let dom = headless(&browser, &tmp.path().join("profile-a")).args(["--dump-dom", &url]).output().unwrap();
+    let dom = common::headless(&browser, &tmp.path().join("profile-a")).args(["--dump-dom", &url]).output().unwrap();
     assert!(dom.status.success(), "{}", String::from_utf8_lossy(&dom.stderr));
     let dom = String::from_utf8_lossy(&dom.stdout).into_owned();
-    for id in ["stages", "errors", "primitives", "takes", "confusion", "graph"] {
+    for id in ["stages", "errors", "primitives", "takes", "player", "confusion", "graph"] {
         assert!(dom.contains(&format!("<section id=\"{id}\"")), "section {id} missing from the rendered page");
     }
     let section = |id: &str| {
@@ -65,12 +39,15 @@ fn report_opens_in_chromium_with_every_section() {
     assert!(errors.contains("truncated.bvh") && errors.contains("href=\"file://"), "the broken file is listed with a link");
     assert!(section("primitives").contains("left_step"));
     assert_eq!(section("takes").matches("<img").count(), 4, "four takes pictured");
+    let player = section("player");
+    assert!(player.contains("class=\"mlp-stage\"") && player.contains("class=\"mlp-timeline\""), "the player built its stage and timeline");
+    assert!(html.contains("\"takes\":[") && html.matches("\"positions\":\"").count() == 4, "the player holds the four pictured takes");
     assert!(section("confusion").contains("data:image/png;base64,"));
     assert!(section("graph").contains("<svg"), "the graph picture is inline");
 
     // A screenshot: the page renders to a full-width picture that is not blank.
     let shot = tmp.path().join("report.png");
-    let out = headless(&browser, &tmp.path().join("profile-b")).arg(format!("--screenshot={}", shot.display())).arg("--window-size=1200,2400").arg(&url).output().unwrap();
+    let out = common::headless(&browser, &tmp.path().join("profile-b")).arg(format!("--screenshot={}", shot.display())).arg("--window-size=1200,2400").arg(&url).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let decoder = png::Decoder::new(std::io::BufReader::new(fs::File::open(&shot).unwrap()));
     let mut reader = decoder.read_info().unwrap();

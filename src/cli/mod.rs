@@ -1,5 +1,7 @@
 //! Subcommands, one file each.
 
+#[cfg(feature = "sql")]
+mod clips;
 mod commit;
 mod compact;
 mod eval;
@@ -14,6 +16,7 @@ mod render;
 mod run;
 mod segment;
 mod train;
+mod view;
 
 use std::process::ExitCode;
 
@@ -88,6 +91,11 @@ pub enum Command {
     #[cfg(feature = "sql")]
     #[allow(missing_docs)]
     Query(query::QueryArgs),
+    #[cfg(feature = "sql")]
+    #[allow(missing_docs)]
+    Clips(clips::ClipsArgs),
+    #[allow(missing_docs)]
+    View(view::ViewArgs),
     #[allow(missing_docs)]
     Commit(commit::CommitArgs),
     #[allow(missing_docs)]
@@ -120,6 +128,9 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::Run(args) => run::run(args),
         #[cfg(feature = "sql")]
         Command::Query(args) => query::run(args),
+        #[cfg(feature = "sql")]
+        Command::Clips(args) => clips::run(args),
+        Command::View(args) => view::run(args),
         Command::Commit(args) => commit::run(args),
         Command::Compact(args) => compact::run(args),
     }

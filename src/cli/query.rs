@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Args, ValueEnum};
 use motionlake::lake::schema::{TableSchema, SCHEMA_FILES};
+use motionlake::labels::selection::SelectedSegment;
 use motionlake::lake::Lake;
 use polars::prelude::{AnyValue, CsvWriter, DataFrame, DataType, Field, IntoLazy, JsonFormat, JsonWriter, LazyFrame, ParquetWriter, PlRefPath, PolarsError, ScanArgsParquet, Schema, SerWriter};
 use polars::sql::SQLContext;
@@ -303,4 +304,62 @@ fn explain(e: &PolarsError, tables: &[String]) -> String {
     } else {
         text
     }
+}
+
+/// Runs `sql` over the lake and reads each result row as a [`SelectedSegment`], for the commands
+/// that take `--query` (view, clips).
+///
+/// The result must have `sequence_id`, `start_frame` and `end_frame` (any `segments` or `labels`
+/// row does); `primitive`, `confidence` and `model_id` or `source` are read when present. More
+/// rows than `limit` is an error that names `limit_flag`, so a forgotten WHERE does not write a
+/// page of every segment in the archive.
+pub fn select_segments(lake: &Lake, sql: &str, limit: usize, limit_flag: &str) -> anyhow::Result<Vec<SelectedSegment>> {
+    let mut ctx = SQLContext::new();
+    let names = register(lake, &mut ctx)?;
+    let df = ctx.execute(sql).and_then(|lf| lf.collect()).map_err(|e| anyhow::anyhow!("--query: {}", explain(&e, &names)))?;
+    let have: Vec<String> = df.get_column_names().iter().map(|c| c.to_string()).collect();
+    let missing: Vec<&str> = ["sequence_id", "start_frame", "end_frame"].into_iter().filter(|c| !have.iter().any(|h| h == c)).collect();
+    if !missing.is_empty() {
+        anyhow::bail!("--query must return the columns sequence_id, start_frame and end_frame (as `SELECT * FROM segments …` does); it lacks {} and returned: {}", missing.join(", "), have.join(", "));
+    }
+    if df.height() > limit {
+        anyhow::bail!("--query selected {} segments, more than the limit of {limit}; narrow it (WHERE, LIMIT) or raise {limit_flag}", df.height());
+    }
+    let text = |name: &str| -> anyhow::Result<Option<Vec<Option<String>>>> {
+        let Ok(c) = df.column(name) else { return Ok(None) };
+        let c = c.cast(&DataType::String).with_context(|| format!("--query: column {name} is not text"))?;
+        Ok(Some(c.str()?.into_iter().map(|v| v.map(str::to_string)).collect()))
+    };
+    let frame = |name: &str| -> anyhow::Result<Vec<Option<i64>>> {
+        let c = df.column(name)?.cast(&DataType::Int64).with_context(|| format!("--query: column {name} is not a frame number"))?;
+        Ok(c.i64()?.into_iter().collect())
+    };
+    let ids = text("sequence_id")?.unwrap_or_default();
+    let (starts, ends) = (frame("start_frame")?, frame("end_frame")?);
+    let primitives = text("primitive")?;
+    let sources = match text("model_id")? {
+        Some(s) => Some(s),
+        None => text("source")?,
+    };
+    let confidences: Option<Vec<Option<f64>>> = match df.column("confidence") {
+        Ok(c) => Some(c.cast(&DataType::Float64).context("--query: column confidence is not a number")?.f64()?.into_iter().collect()),
+        Err(_) => None,
+    };
+    let mut rows = Vec::with_capacity(df.height());
+    for i in 0..df.height() {
+        let (Some(id), Some(start), Some(end)) = (ids[i].clone(), starts[i], ends[i]) else {
+            anyhow::bail!("--query: row {} has a null sequence_id, start_frame or end_frame", i + 1);
+        };
+        let frame = |v: i64| usize::try_from(v).map_err(|_| anyhow::anyhow!("--query: row {}: frame {v} is negative", i + 1));
+        rows.push(SelectedSegment {
+            sequence_id: id,
+            start_frame: frame(start)?,
+            end_frame: frame(end)?,
+            primitive: primitives.as_ref().and_then(|p| p[i].clone()),
+            confidence: confidences.as_ref().and_then(|c| c[i]),
+            source: sources.as_ref().and_then(|s| s[i].clone()),
+        });
+    }
+    motionlake::labels::selection::check(&rows, &motionlake::lake::read::sequences_by_id(lake)?)?;
+    Ok(rows)
 }

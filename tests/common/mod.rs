@@ -197,3 +197,28 @@ pub fn card_for(arch: &motionlake::model::Architecture) -> motionlake::model::Mo
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
     }
 }
+
+/// Debian's Chromium, or None after a SKIP message; with MOTIONLAKE_REQUIRE_CHROMIUM=1 (set by
+/// `make test`, whose setup installs it) a missing browser fails the test.
+pub fn chromium() -> Option<PathBuf> {
+    for name in ["chromium", "chromium-browser"] {
+        if let Ok(out) = std::process::Command::new("which").arg(name).output() {
+            if out.status.success() {
+                return Some(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()));
+            }
+        }
+    }
+    if std::env::var_os("MOTIONLAKE_REQUIRE_CHROMIUM").is_some_and(|v| v == "1") {
+        panic!("MOTIONLAKE_REQUIRE_CHROMIUM=1 but chromium is not installed");
+    }
+    eprintln!("SKIP: chromium is not installed (make test installs Debian's chromium)");
+    None
+}
+
+pub fn headless(chromium: &Path, profile: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(chromium);
+    // The flags keep Chromium off the network (this machine has none) and out of the sandbox root refuses.
+    c.args(["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync", "--hide-scrollbars"])
+        .arg(format!("--user-data-dir={}", profile.display()));
+    c
+}

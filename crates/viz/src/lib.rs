@@ -26,6 +26,8 @@
 use std::io;
 use std::path::Path;
 
+pub mod html;
+
 /// Colours of the 10 motion primitives of thesis Table 4.1, in label-index order.
 ///
 /// Left-foot labels are blues, right-foot labels oranges/reds, so sides read at a glance; the
@@ -170,6 +172,11 @@ impl Canvas {
         writer.write_image_data(&self.data).map_err(io::Error::other)?;
         writer.finish().map_err(io::Error::other)?;
         Ok(out)
+    }
+
+    /// [`Canvas::png_bytes`] as a `data:image/png;base64,…` URI, for self-contained pages.
+    pub fn png_data_uri(&self) -> io::Result<String> {
+        Ok(format!("data:image/png;base64,{}", html::base64(&self.png_bytes()?)))
     }
 
     /// Writes [`Canvas::png_bytes`] to `path`; an error names the file.

@@ -1,7 +1,7 @@
 //! The run report: one self-contained `report.html` that a person opens after a night's run.
 //!
 //! Everything is inline (CSS, PNGs as data URIs, the graph's SVG), so the file can be mailed or
-//! archived alone. Sections carry stable ids (`stages`, `errors`, `primitives`, `takes`,
+//! archived alone. Sections carry stable ids (`stages`, `errors`, `primitives`, `takes`, `player`,
 //! `confusion`, `graph`) that the browser test looks for. Where a section has nothing to show,
 //! it says why instead of disappearing.
 
@@ -21,6 +21,7 @@ use crate::labels::{LabelError, Segment};
 use crate::lake::read::{self, column, SequenceInfo};
 use crate::lake::schema::SEGMENTS_TABLE;
 use crate::lake::{Lake, LakeError};
+use motionlake_viz::html::escape as html_escape;
 use motionlake_viz::Canvas;
 
 /// Most takes a report pictures.
@@ -35,6 +36,9 @@ pub enum ReportError {
     /// Reading labels or drawing failed.
     #[error(transparent)]
     Labels(#[from] LabelError),
+    /// Making the player failed.
+    #[error("the player: {0}")]
+    View(#[from] motionlake_view::ViewError),
     /// Writing the file failed.
     #[error("writing {path}: {message}")]
     Io {
@@ -137,44 +141,12 @@ pub struct ReportSummary {
     pub confusion: bool,
     /// True when the graph picture is in it.
     pub graph: bool,
-}
-
-fn html_escape(s: &str) -> String {
-    let mut out = String::with_capacity(s.len());
-    for c in s.chars() {
-        match c {
-            '&' => out.push_str("&amp;"),
-            '<' => out.push_str("&lt;"),
-            '>' => out.push_str("&gt;"),
-            '"' => out.push_str("&quot;"),
-            '\'' => out.push_str("&#39;"),
-            c => out.push(c),
-        }
-    }
-    out
-}
-
-/// Standard base64 (RFC 4648), for data URIs.
-fn base64(bytes: &[u8]) -> String {
-    const ALPHABET: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    let mut out = String::with_capacity(bytes.len().div_ceil(3) * 4);
-    for chunk in bytes.chunks(3) {
-        let b = [chunk[0], chunk.get(1).copied().unwrap_or(0), chunk.get(2).copied().unwrap_or(0)];
-        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
-        for i in 0..4 {
-            if i <= chunk.len() {
-                out.push(ALPHABET[(n >> (18 - 6 * i) & 63) as usize] as char);
-            } else {
-                out.push('=');
-            }
-        }
-    }
-    out
+    /// Takes in the embedded player (the pictured ones).
+    pub takes_played: usize,
 }
 
 fn png_data_uri(canvas: &Canvas) -> Result<String, ReportError> {
-    let bytes = canvas.png_bytes().map_err(|e| ReportError::Io { path: PathBuf::from("<png>"), message: e.to_string() })?;
-    Ok(format!("data:image/png;base64,{}", base64(&bytes)))
+    canvas.png_data_uri().map_err(|e| ReportError::Io { path: PathBuf::from("<png>"), message: e.to_string() })
 }
 
 /// A `file://` link for a source path (archive members link to their archive).
@@ -238,6 +210,8 @@ struct Gathered {
     scored: Option<Result<eval::Report, LabelError>>,
     /// The graph's SVG, when the run made one.
     graph: Option<(PathBuf, std::io::Result<String>)>,
+    /// The player for the pictured takes (`motionlake view`'s page as a fragment), when any.
+    player: Option<(String, motionlake_view::ViewSummary)>,
     map: LabelMap,
 }
 
@@ -269,7 +243,22 @@ fn gather(lake: &Lake, input: &ReportInput, settings: &ReportConfig) -> Result<G
         eval::evaluate_segments(reference, candidate, &frames, &map, None)
     });
     let graph = input.graph_svg.as_ref().map(|p| (p.clone(), std::fs::read_to_string(p)));
-    Ok(Gathered { sequences, errors, auto, model, pictures, scored, graph, map })
+    let player = if pictures.is_empty() {
+        None
+    } else {
+        // The same strips as the pictures: the auto-labels and the model, where the lake has them.
+        let mut labels = Vec::new();
+        if !auto.1.is_empty() {
+            labels.push(auto.0.to_string());
+        }
+        if !model.1.is_empty() {
+            labels.push(model.0.to_string());
+        }
+        let takes = pictures.iter().map(|(info, _)| info.sequence_id.clone()).collect();
+        let config = motionlake_view::ViewConfig { labels, label_map: settings.label_map.clone(), title: String::new(), ..Default::default() };
+        Some(motionlake_view::player_fragment(lake, &motionlake_view::ViewInput { takes, selection: Vec::new() }, &config)?)
+    };
+    Ok(Gathered { sequences, errors, auto, model, pictures, scored, graph, player, map })
 }
 
 const STYLE: &str = "body{font:14px/1.45 system-ui,sans-serif;margin:2em auto;max-width:1100px;color:#222;padding:0 1em}\
@@ -312,6 +301,7 @@ fn render(g: &Gathered, input: &ReportInput) -> Result<(String, ReportSummary), 
     summary.errors = render_errors(&mut h, &g.errors);
     render_primitives(&mut h, g);
     summary.takes_pictured = render_takes(&mut h, g)?;
+    summary.takes_played = render_player(&mut h, g);
     summary.confusion = render_confusion(&mut h, g)?;
     summary.graph = render_graph(&mut h, g);
     h.push_str("</body></html>\n");
@@ -427,6 +417,24 @@ fn render_takes(h: &mut String, g: &Gathered) -> Result<usize, ReportError> {
     Ok(g.pictures.len())
 }
 
+/// The pictured takes in the player; returns how many.
+fn render_player(h: &mut String, g: &Gathered) -> usize {
+    h.push_str("<section id=\"player\"><h2>Player</h2>\n");
+    let played = match &g.player {
+        Some((fragment, summary)) => {
+            h.push_str("<p>The takes above as stick figures with their strips; a page of any takes is <code>motionlake view</code>.</p>\n");
+            h.push_str(fragment);
+            summary.takes
+        }
+        None => {
+            h.push_str("<p class=\"note\">No decoded takes to play.</p>\n");
+            0
+        }
+    };
+    h.push_str("</section>\n");
+    played
+}
+
 /// The model's segments against the auto-labels; returns true when a matrix is drawn.
 fn render_confusion(h: &mut String, g: &Gathered) -> Result<bool, ReportError> {
     h.push_str("<section id=\"confusion\"><h2>Confusion matrix</h2>\n");
@@ -493,16 +501,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn base64_matches_rfc_4648_vectors() {
-        let cases = [("", ""), ("f", "Zg=="), ("fo", "Zm8="), ("foo", "Zm9v"), ("foob", "Zm9vYg=="), ("fooba", "Zm9vYmE="), ("foobar", "Zm9vYmFy")];
-        for (plain, coded) in cases {
-            assert_eq!(base64(plain.as_bytes()), coded);
-        }
-    }
-
-    #[test]
     fn escaping_and_links() {
-        assert_eq!(html_escape("<a href=\"x\">&'"), "&lt;a href=&quot;x&quot;&gt;&amp;&#39;");
         assert!(file_link("/tmp/a b.zip!/x.bvh").ends_with("/tmp/a%20b.zip"));
     }
 }

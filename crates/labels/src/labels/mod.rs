@@ -16,6 +16,7 @@
 //! - [`table`]: reading and (re)writing label sources in the lake; [`table::SourceRef`] names a
 //!   source in any table with the `labels` columns, so a model's `segments` table plugs in.
 //! - [`plot`]: PNGs for people: label strips over motion images, confusion matrices.
+//! - [`selection`]: segments a query chose (`view --query`, `clips`), checked against the takes.
 //!
 //! Input: a lake written by `motionlake index` (`sequences`, `skeletons`, `frames`), plus
 //! annotation files. Output: rows of the `labels` table, one per segment, and metric reports.
@@ -44,6 +45,7 @@ pub mod eval;
 pub mod import;
 pub mod noise;
 pub mod plot;
+pub mod selection;
 pub mod table;
 pub mod vocab;
 

@@ -162,13 +162,18 @@ const CELL: usize = 46;
 pub const PICTURE_IMAGE_HEIGHT: usize = 76;
 
 /// A take's motion image from the lake's `motion_images`, with its rows thinned to at most
-/// `height` (nearest row); an empty image of the take's length when the lake has none.
+/// `height` ([`thin_rows`]); an empty image of the take's length when the lake has none.
 pub fn lake_motion_image(lake: &Lake, info: &SequenceInfo, height: usize) -> Result<MotionImage, LabelError> {
     let Some(image) = read::motion_image(lake, &info.sequence_id)? else {
         return Ok(MotionImage { height: 0, frames: info.frame_count, pixels: Vec::new() });
     };
+    Ok(thin_rows(image, height))
+}
+
+/// `image` with its rows thinned to at most `height` (nearest row; 0 keeps them all).
+pub fn thin_rows(image: MotionImage, height: usize) -> MotionImage {
     if image.height <= height || height == 0 {
-        return Ok(image);
+        return image;
     }
     let mut pixels = Vec::with_capacity(image.frames * height * 3);
     for f in 0..image.frames {
@@ -178,7 +183,7 @@ pub fn lake_motion_image(lake: &Lake, info: &SequenceInfo, height: usize) -> Res
             pixels.extend_from_slice(&col[src * 3..src * 3 + 3]);
         }
     }
-    Ok(MotionImage { height, frames: image.frames, pixels })
+    MotionImage { height, frames: image.frames, pixels }
 }
 
 /// Colours of the contact strips: foot down, foot up.
