@@ -25,6 +25,12 @@ SCIPY_STAMP := $(VENV)/.scipy-1.17.1
 # Pillow for the motion image test that compares our bicubic resize with PIL's.
 PILLOW_PACKAGES := pillow==12.1.1
 PILLOW_STAMP := $(VENV)/.pillow-12.1.1
+# three.js and the Khronos glTF validator for the clips test: GLB clips are checked by the
+# validator, loaded by three's own GLTFLoader and played by its AnimationMixer in node
+# (tests/js/sample_glb.mjs). Needs node and npm.
+NODE_PACKAGES := three@0.187.0 gltf-validator@2.0.0-dev.3.10
+NODE_MODULES := $(SETUP_DIR)/node/node_modules
+NODE_STAMP := $(SETUP_DIR)/node/.three-0.187.0-gltf-validator-2.0.0-dev.3.10
 # Found by the shell when a recipe line runs, i.e. after setup installed the wheel (make's own
 # wildcard would be expanded before that). A caller's ORT_DYLIB_PATH wins.
 ORT_LIB = $$(ls $(VENV)/lib/python3*/site-packages/onnxruntime/capi/libonnxruntime.so.$(ORT_VERSION) 2>/dev/null | head -n 1)
@@ -61,6 +67,11 @@ $(PILLOW_STAMP): $(VENV)/.ready
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(PILLOW_PACKAGES)
 	touch $@
 
+$(NODE_STAMP):
+	@command -v npm >/dev/null || { echo "npm not found: install Node.js 18 or later (tests/clips.rs loads GLB clips with three.js)" >&2; exit 2; }
+	npm install --prefix $(SETUP_DIR)/node --no-audit --no-fund --save-exact $(NODE_PACKAGES)
+	touch $@
+
 build:
 	$(CARGO) build --release --locked
 
@@ -84,8 +95,8 @@ run: setup build
 	@echo "or with DuckDB:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
-test: setup browser
-	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace --no-fail-fast
+test: setup browser $(NODE_STAMP)
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_NODE_MODULES=$(NODE_MODULES) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace --no-fail-fast
 
 bench: setup build
 	$(CARGO) bench --locked --bench ingest
