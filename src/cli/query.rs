@@ -328,11 +328,11 @@ pub fn select_segments(lake: &Lake, sql: &str, limit: usize, limit_flag: &str) -
     let text = |name: &str| -> anyhow::Result<Option<Vec<Option<String>>>> {
         let Ok(c) = df.column(name) else { return Ok(None) };
         let c = c.cast(&DataType::String).with_context(|| format!("--query: column {name} is not text"))?;
-        Ok(Some(c.str()?.into_iter().map(|v| v.map(str::to_string)).collect()))
+        Ok(Some(c.str()?.iter().map(|v| v.map(str::to_string)).collect()))
     };
     let frame = |name: &str| -> anyhow::Result<Vec<Option<i64>>> {
         let c = df.column(name)?.cast(&DataType::Int64).with_context(|| format!("--query: column {name} is not a frame number"))?;
-        Ok(c.i64()?.into_iter().collect())
+        Ok(c.i64()?.iter().collect())
     };
     let ids = text("sequence_id")?.unwrap_or_default();
     let (starts, ends) = (frame("start_frame")?, frame("end_frame")?);
@@ -342,7 +342,7 @@ pub fn select_segments(lake: &Lake, sql: &str, limit: usize, limit_flag: &str) -
         None => text("source")?,
     };
     let confidences: Option<Vec<Option<f64>>> = match df.column("confidence") {
-        Ok(c) => Some(c.cast(&DataType::Float64).context("--query: column confidence is not a number")?.f64()?.into_iter().collect()),
+        Ok(c) => Some(c.cast(&DataType::Float64).context("--query: column confidence is not a number")?.f64()?.iter().collect()),
         Err(_) => None,
     };
     let mut rows = Vec::with_capacity(df.height());
