@@ -68,7 +68,10 @@ $(PILLOW_STAMP): $(VENV)/.ready
 	touch $@
 
 $(NODE_STAMP):
-	@command -v npm >/dev/null || { echo "npm not found: install Node.js 18 or later (tests/clips.rs loads GLB clips with three.js)" >&2; exit 2; }
+	@command -v npm >/dev/null || { \
+	  echo "installing Debian's nodejs and npm (tests/clips.rs loads GLB clips with three.js)"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq nodejs npm >/dev/null; }
 	npm install --prefix $(SETUP_DIR)/node --no-audit --no-fund --save-exact $(NODE_PACKAGES)
 	touch $@
 
@@ -81,9 +84,12 @@ run: setup build
 	$(ORT_ENV) $(BIN) run pipelines/sample.toml
 	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 --labels auto:contact-v1 --labels 'segments:*' -o out/16_27.png
 	$(BIN) eval --lake $(LAKE) --reference auto:contact-v1 --candidate-table segments --candidate '*' --confusion out/confusion.png | head -n 8
+	$(BIN) view --lake $(LAKE) --sequence 16_27 --sequence 131_03 --sequence walk_and_turn_left --sequence 'RobotExpressive.glb Walking' -o out/view.html
 	@echo
 	@echo "The lake is in $(LAKE)/: sequences, skeletons, frames, motion_images, joint_maps, labels,"
 	@echo "segments and frame_predictions (the sample DT-FCN's output, $(SAMPLE_MODEL))."
+	@echo "out/view.html: a player for four of the takes (open it in a browser): stick figures, motion images,"
+	@echo "the auto-labels' and the model's strips; correct segments there and download them as a labels CSV."
 	@echo "out/16_27.png: a CMU walk with a 90° turn, its auto-labels and the model's segments under it;"
 	@echo "out/confusion.png: the model against the auto-labels (these are its own training takes; held out"
 	@echo "by take it scores 62 % frame accuracy, see docs/model.md)."

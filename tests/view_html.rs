@@ -66,7 +66,7 @@ fn scenario(browser: &Path, page: &Path, hash: &str) -> Value {
     let out = common::headless(browser, profile.path()).args([WINDOW, "--virtual-time-budget=60000", "--dump-dom"]).arg(url(&instrumented(page), hash)).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let dom = String::from_utf8_lossy(&out.stdout);
-    let start = dom.find("<pre id=\"test-result\">").expect("the scenario reported") + "<pre id=\"test-result\">".len();
+    let start = dom.rfind("<pre id=\"test-result\">").expect("the scenario reported") + "<pre id=\"test-result\">".len();
     let end = start + dom[start..].find("</pre>").unwrap();
     let text = dom[start..end].replace("&quot;", "\"").replace("&lt;", "<").replace("&gt;", ">").replace("&amp;", "&");
     let v: Value = serde_json::from_str(&text).unwrap();

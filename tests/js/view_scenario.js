@@ -1,6 +1,6 @@
 // Injected last into the page under test (tests/view_html.rs). The scenario named by the URL's
 // `scenario=` drives the player with synthesized DOM events, the way a person would, and writes
-// what it saw as JSON into <pre id="test-result"> for Chromium's --dump-dom.
+// what it saw as JSON into the pre element #test-result, for Chromium's --dump-dom.
 (async () => {
   const out = {};
   const hash = new URLSearchParams(location.hash.slice(1));

@@ -51,7 +51,7 @@
   const packedFrame = (f) => Math.min(take().packed - 1, Math.floor(f / take().step));
 
   // ---- DOM ---------------------------------------------------------------------------------
-  const takeSelect = el('select', { 'aria-label': 'take', onchange: () => showTake(Number(takeSelect.value)) });
+  const takeSelect = el('select', { 'aria-label': 'take', onchange: () => { showTake(Number(takeSelect.value)); takeSelect.blur(); } });
   takes.forEach((t, i) => takeSelect.append(el('option', { value: String(i), text: `${t.path}${t.clip ? ' ' + t.clip : ''} (${t.frames} frames, ${rate(t.fps)} fps)` })));
   const info = el('div', { class: 'mlp-info' });
   const stage = el('canvas', { class: 'mlp-stage', width: String(STAGE_W), height: String(STAGE_H) });
@@ -120,8 +120,26 @@
       table.append(row);
     });
     side.append(el('div', { text: `${data.selection.length} segments from the query; click one to play it.` }), table);
-  } else {
-    side.append(el('div', { class: 'mlp-help', text: 'Segments of the take under the playhead are listed here when the page is made with --query.' }));
+  }
+  // Without a query, the side lists the take's segments of the last strip clicked (at first the
+  // last model's, else the first strip's); a click plays one.
+  const takeList = el('div');
+  if (!data.selection.length) side.append(takeList);
+  function listTakeSegments() {
+    if (data.selection.length) return;
+    const t = take();
+    const r = state.active && state.active.kind === 'strip' ? state.active.strip : t.strips.map((s) => s.table).lastIndexOf('segments');
+    const k = r >= 0 ? r : 0;
+    takeList.textContent = '';
+    if (!t.strips[k]) { takeList.append(el('div', { class: 'mlp-help', text: 'This take has no label source or model segments yet.' })); return; }
+    const strip = t.strips[k];
+    const table = el('table', {}, el('tr', {}, ...['primitive', 'frames', 'seconds', 'conf.'].map((h) => el('th', { text: h }))));
+    strip.segments.forEach((g) => {
+      table.append(el('tr', { class: 'pick', title: 'play this segment', onclick: () => playSegment(g[0], g[1]) },
+        el('td', { text: g[2] }), el('td', { class: 'n', text: `${g[0]}–${g[1]}` }),
+        el('td', { class: 'n', text: `${(g[0] / t.fps).toFixed(2)}–${(g[1] / t.fps).toFixed(2)}` }), el('td', { class: 'n', text: fmt(g[3], 2) })));
+    });
+    takeList.append(el('div', { text: `${strip.name}: ${strip.segments.length} segments; click one to play it.` }), table);
   }
   function shortPath(t) {
     const parts = t.path.split('/');
@@ -500,7 +518,9 @@
       return;
     }
     if (h.row.kind === 'strip' || h.row.kind === 'corr') {
+      const changed = !state.active || state.active.strip !== h.row.strip;
       state.active = { kind: h.row.kind, strip: h.row.strip };
+      if (changed && h.row.kind === 'strip') listTakeSegments();
       state.selected = h.index >= 0 ? { kind: h.row.kind, strip: h.row.strip, index: h.index } : null;
     }
     seek(h.f);
@@ -599,6 +619,7 @@
     info.textContent = `${t.path}${t.clip ? ' · ' + t.clip : ''} · ${t.frames} frames at ${rate(t.fps)} fps (${(t.frames / t.fps).toFixed(2)} s)` +
       ` · figure at ${(t.fps / t.step).toFixed(1)} fps · ${t.joints.length} joints · ${t.strips.length} strip${t.strips.length === 1 ? '' : 's'} · sequence ${t.id}`;
     updateEditBar();
+    listTakeSegments();
     draw();
   }
   async function playListed(row) {
@@ -609,7 +630,8 @@
   }
 
   function fitTimeline() {
-    timeline.width = Math.max(600, Math.floor(root.clientWidth || 980) - 2);
+    // The root's width less its padding (8 px a side) and the canvas border.
+    timeline.width = Math.max(600, Math.floor(root.clientWidth || 996) - 18);
     timeline.style.width = `${timeline.width}px`;
   }
 
