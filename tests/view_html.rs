@@ -135,16 +135,17 @@ fn player_steps_plays_and_corrections_go_back_as_labels() {
     assert!(!html.contains("http://") && !html.contains("https://"), "self-contained: no URL to fetch");
     assert!(html.contains("Content-Security-Policy") && html.contains("default-src 'none'"));
 
-    let r = scenario(&browser, &page, &format!("take={id}&scenario=interact"));
+    // From frame 300, where the walk is under way (the take starts standing still).
+    let r = scenario(&browser, &page, &format!("take={id}&scenario=interact&frame=300"));
     assert_eq!(r["take"], Value::from(id.clone()));
     let step = int(&r["step"]);
     assert_eq!(step, 2, "120 fps is drawn at 60");
 
     // Five → keys step five drawn frames; the figure moves, and every joint sits within a
     // pixel of where the frames table puts it.
-    assert_eq!(int(&r["frame0"]["state"]["frame"]), 0);
-    assert_eq!(int(&r["stepped"]["state"]["frame"]), 5 * step);
-    for (name, frame) in [("frame0", 0), ("stepped", 5 * step)] {
+    assert_eq!(int(&r["frame0"]["state"]["frame"]), 300);
+    assert_eq!(int(&r["stepped"]["state"]["frame"]), 300 + 5 * step);
+    for (name, frame) in [("frame0", 300), ("stepped", 300 + 5 * step)] {
         let worst = worst_joint_error(lake, &id, frame, &r[name]);
         assert!(worst < 1.0, "{name}: a joint is drawn {worst:.3} px from the lake's position");
     }
@@ -293,7 +294,9 @@ fn a_query_lists_segments_and_a_click_plays_one() {
 fn a_ten_minute_take_at_120_fps_loads_and_plays() {
     let Some(browser) = common::chromium() else { return };
     let tmp = tempfile::tempdir().unwrap();
-    // 16_27 (244 frames at 120 fps) played 295 times over: 72,000 frames, 10 minutes.
+    // 16_27 (244 frames at 120 fps) played 295 times over: 72,000 frames, 10 minutes. Every
+    // value gets a different small jitter (±0.1 cm or degree), as a real take's noise, so the
+    // repeats do not compress to nothing.
     let source = fs::read_to_string(common::sample_data().join("cmu/16_27.bvh")).unwrap();
     let (header, motion) = source.split_once("MOTION").unwrap();
     let lines: Vec<&str> = motion.lines().map(str::trim).filter(|l| !l.is_empty() && !l.starts_with("Frame")).collect();
@@ -301,7 +304,10 @@ fn a_ten_minute_take_at_120_fps_loads_and_plays() {
     let frames = 72_000;
     let mut bvh = format!("{header}MOTION\nFrames: {frames}\nFrame Time: 0.0083333\n");
     for k in 0..frames {
-        bvh.push_str(lines[k % lines.len()]);
+        for (c, v) in lines[k % lines.len()].split_whitespace().enumerate() {
+            let jitter = (((k * 7919 + c * 104_729) % 1000) as f64 / 1000.0 - 0.5) * 0.2;
+            bvh.push_str(&format!("{:.4} ", v.parse::<f64>().unwrap() + jitter));
+        }
         bvh.push('\n');
     }
     let dir = tmp.path().join("long");

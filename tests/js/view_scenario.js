@@ -31,7 +31,7 @@
     const scenario = hash.get('scenario');
 
     if (scenario === 'interact') {
-      key('Home');
+      // The page opened at the hash's frame.
       out.frame0 = snapshot();
       for (let i = 0; i < 5; i++) key('ArrowRight');
       out.stepped = snapshot();
