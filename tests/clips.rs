@@ -22,12 +22,11 @@ use motionlake::lake::{read, Lake};
 const LABELS: &str = "SELECT * FROM labels WHERE source = 'auto:contact-v1' ORDER BY sequence_id, start_frame";
 
 /// A lake of sample_data/ with auto-labels, built once for every test of this file (which only
-/// read it). It lives under the target's tmp folder, under one name, so each run replaces the
-/// last one's instead of leaving it behind.
+/// read it). It lives under the target's tmp folder and is rebuilt by the next run.
 fn sample_lake() -> &'static Path {
     static LAKE: OnceLock<PathBuf> = OnceLock::new();
     LAKE.get_or_init(|| {
-        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join("clips-sample-lake");
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("clips-sample-lake-{}", std::process::id()));
         let _ = fs::remove_dir_all(&dir);
         index_and_label(&[common::sample_data().join("cmu"), common::sample_data().join("games105"), common::sample_data().join("gltf")], &dir);
         dir
