@@ -48,7 +48,7 @@ use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::graph::{clip_stem, csv_field};
+use super::graph::{clip_stem, csv_field, file_safe};
 use super::takes::{self, Problem, SourceTake};
 use super::{bvh_write, glb, io_err, ExportError};
 use crate::labels::selection::{self, SelectedSegment};
@@ -142,15 +142,9 @@ pub struct ClipsSummary {
     pub problems: Vec<Problem>,
 }
 
-/// A name part reduced to `A-Za-z0-9_-` (anything else becomes `-`), `fallback` when empty.
+/// A name part reduced to `A-Za-z0-9_-` ([`file_safe`]) and 80 characters, `fallback` when empty.
 fn safe(part: &str, fallback: &str) -> String {
-    let s: String = part.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '-' }).collect();
-    let s: String = s.chars().take(80).collect();
-    if s.is_empty() {
-        fallback.to_string()
-    } else {
-        s
-    }
+    file_safe(&part.chars().take(80).collect::<String>(), fallback)
 }
 
 /// The file name of every row, in order: `<take>_<primitive>_<start>-<end>.<ext>`, unique
@@ -310,11 +304,7 @@ pub fn write_clips(live: &Lake, selection: &[SelectedSegment], out: &Path, confi
     problems.dedup();
     let write = |name: &str, text: &str| std::fs::write(dir.join(name), text).map_err(io_err("writing", &dir.join(name)));
     write(INDEX_FILE, &index_csv(&clips))?;
-    let mut csv = String::from("path,stage,message\n");
-    for p in &problems {
-        csv.push_str(&format!("{},{},{}\n", csv_field(&p.path), p.stage, csv_field(&p.message)));
-    }
-    write(PROBLEMS_FILE, &csv)?;
+    write(PROBLEMS_FILE, &takes::problems_csv(&problems))?;
     staged.publish()?;
     Ok(ClipsSummary {
         out: out.to_path_buf(),

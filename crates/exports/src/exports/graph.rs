@@ -150,9 +150,14 @@ pub fn clip_stem(source_path: &str, clip: &str) -> String {
     let file = source_path.rsplit('/').next().unwrap_or(source_path);
     let stem = file.rsplit_once('.').map_or(file, |(s, _)| s);
     let raw = if clip.is_empty() { stem.to_string() } else { format!("{stem}-{clip}") };
+    file_safe(&raw, "take")
+}
+
+/// `raw` with every character outside `A-Za-z0-9_-` turned into `-`; `fallback` when empty.
+pub fn file_safe(raw: &str, fallback: &str) -> String {
     let safe: String = raw.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '-' }).collect();
     if safe.is_empty() {
-        "take".to_string()
+        fallback.to_string()
     } else {
         safe
     }

@@ -294,11 +294,7 @@ pub fn export(live: &Lake, options: &ExportOptions, out: &Path, progress: &Progr
     problems.append(&mut summary.problems);
     problems.sort();
     problems.dedup();
-    let mut csv = String::from("path,stage,message\n");
-    for p in &problems {
-        csv.push_str(&format!("{},{},{}\n", graph::csv_field(&p.path), p.stage, graph::csv_field(&p.message)));
-    }
-    std::fs::write(staging.join("problems.csv"), csv).map_err(io_err("writing", &staging.join("problems.csv")))?;
+    std::fs::write(staging.join("problems.csv"), takes::problems_csv(&problems)).map_err(io_err("writing", &staging.join("problems.csv")))?;
     summary.problems = problems;
     swap_into_place(&staging, out)?;
     // Let go of the pinned version first, so this publication may collect it.

@@ -42,6 +42,15 @@ pub struct Problem {
     pub message: String,
 }
 
+/// `problems.csv`: a `path,stage,message` header and one row per problem, in the given order.
+pub fn problems_csv(problems: &[Problem]) -> String {
+    let mut csv = String::from("path,stage,message\n");
+    for p in problems {
+        csv.push_str(&format!("{},{},{}\n", super::graph::csv_field(&p.path), p.stage, super::graph::csv_field(&p.message)));
+    }
+    csv
+}
+
 /// What reading the source files again needs from the lake: each take's canonical joints (for
 /// foot contacts) and each file's manifest row (what it was read with).
 #[derive(Debug, Clone, Default)]
