@@ -202,7 +202,7 @@ fn main() {
     // ONNX Runtime.
     let tmp = tempfile::tempdir().expect("tmp");
     let map = motionlake::labels::vocab::LabelMap::builtin("mixed-10").expect("map");
-    let settings = train::ImageSettings { height: 224, frame: "body".into(), scaling: "per_take".into(), dataset_ranges: None };
+    let settings = train::ImageSettings { height: 224, frame: "body".into(), scaling: "per_take".into(), dataset_ranges: None, frame_rate: None };
     let model: motionlake::model::Model = net.clone().into();
     let card = train::model_card(&model, &map, &settings, serde_json::json!({"bench": true}));
     let path = tmp.path().join("bench.onnx");

@@ -27,6 +27,7 @@ use crate::labels::config::LabelsConfig;
 use crate::labels::contact::{self, AutoSummary};
 use crate::lake::runs::{self, RunRow};
 use crate::lake::{clock, Lake};
+use crate::model::crossdata::CrossResult;
 use crate::model::experiment::{self, ArchResult, ExperimentSettings};
 use crate::model::runtime::SegmentModel;
 use crate::segments::{self, SegmentConfig, SegmentOptions, SegmentSummary};
@@ -252,6 +253,8 @@ pub enum StageOutcome {
     Labels(AutoSummary),
     /// `[experiment]`: the results, and the settings they ran with.
     Experiment(Vec<ArchResult>, ExperimentSettings),
+    /// `[experiment]` with `splits`: the cross-dataset protocol's cells.
+    CrossDataset(Vec<CrossResult>, ExperimentSettings),
     /// `[segment]`.
     Segment(SegmentSummary),
     /// `[graph]`.
@@ -270,6 +273,9 @@ impl StageOutcome {
             StageOutcome::Experiment(results, settings) => {
                 let cells: usize = results.iter().map(|r| r.conditions.len()).sum();
                 format!("{} networks x {} conditions x {} folds ({} training runs)", results.len(), settings.conditions().len(), settings.folds, cells * settings.folds)
+            }
+            StageOutcome::CrossDataset(results, settings) => {
+                format!("{} splits x {} recipes ({} training runs)", settings.splits.len(), settings.recipes.len(), results.len())
             }
             StageOutcome::Segment(s) => format!("model {}: {} takes segmented ({} already done), {} segments", s.model_id, s.takes, s.already_segmented, s.segments),
             StageOutcome::Graph(s) => format!("{} nodes, {} clips, {} takes not exported", s.nodes, s.clips, s.problems.len()),
@@ -438,12 +444,17 @@ fn run_stages(prepared: &PreparedPipeline, settings: &RunSettings, row: &mut Run
     }
     if let Some(experiment_settings) = &p.experiment {
         let bar = log.begin(Stage::Experiment);
-        let results = experiment::run_settings(&lake, experiment_settings, &settings.command, None, &bar).map_err(|e| stage_error(Stage::Experiment)(boxed(&e)))?;
-        log.done(StageOutcome::Experiment(results, experiment_settings.clone()));
+        if experiment_settings.is_cross_dataset() {
+            let results = experiment::run_cross_settings(&lake, experiment_settings, &settings.command, None, &bar).map_err(|e| stage_error(Stage::Experiment)(boxed(&e)))?;
+            log.done(StageOutcome::CrossDataset(results, experiment_settings.clone()));
+        } else {
+            let results = experiment::run_settings(&lake, experiment_settings, &settings.command, None, &bar).map_err(|e| stage_error(Stage::Experiment)(boxed(&e)))?;
+            log.done(StageOutcome::Experiment(results, experiment_settings.clone()));
+        }
     }
     if let (Some(seg), Some(model)) = (&p.segment, &model) {
         let bar = log.begin(Stage::Segment);
-        let options = SegmentOptions { force: seg.force, ..SegmentOptions::default() };
+        let options = seg.options();
         let s = segment_on_pool(&lake, model, &options, settings.jobs, &bar).map_err(stage_error(Stage::Segment))?;
         bar.finish_and_clear();
         (row.takes_segmented, row.segments, row.model_id) = (Some(s.takes as u64), Some(s.segments as u64), Some(s.model_id.clone()));

@@ -40,7 +40,9 @@ fn crop(ex: &Example, frames: usize) -> Example {
     let frames = frames.min(ex.frames);
     let channels = ex.input.len() / ex.frames;
     let input = (0..channels).flat_map(|c| ex.input[c * ex.frames..c * ex.frames + frames].iter().copied()).collect();
-    Example { sequence_id: ex.sequence_id.clone(), frames, input, targets: ex.targets[..frames].to_vec() }
+    let targets = ex.targets[..frames].to_vec();
+    let time = motionlake::features::TimeBase { native_frames: frames, step: 1.0, frames };
+    Example { sequence_id: ex.sequence_id.clone(), frames, input, native_targets: targets.clone(), targets, time, source: None }
 }
 
 /// Central differences at h = 1e-7 on a loss of ~2.3 carry ~1e-9 of f64 rounding: agreement is

@@ -190,11 +190,13 @@ fn the_shipped_pipelines_parse() {
     let nightly = bin().arg("run").arg(dir.join("nightly.toml")).arg("--check").output().unwrap();
     let err = String::from_utf8_lossy(&nightly.stderr);
     assert!(err.contains("does not exist") && !err.contains("TOML parse error"), "{err}");
-    // The thesis comparison reads the shared corpus beside the project.
+    // The experiments read the shared corpus beside the project.
     if Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/corpus/bandai1").is_dir() {
-        let exp = bin().current_dir(env!("CARGO_MANIFEST_DIR")).args(["run", "pipelines/experiments/thesis-comparison.toml", "--check"]).output().unwrap();
-        assert_eq!(exp.status.code(), Some(0), "{}", String::from_utf8_lossy(&exp.stderr));
-        assert!(String::from_utf8_lossy(&exp.stdout).contains("index → labels → experiment"));
+        for file in ["thesis-comparison.toml", "thesis-comparison-long.toml", "cross-dataset.toml"] {
+            let exp = bin().current_dir(env!("CARGO_MANIFEST_DIR")).args(["run", &format!("pipelines/experiments/{file}"), "--check"]).output().unwrap();
+            assert_eq!(exp.status.code(), Some(0), "{file}: {}", String::from_utf8_lossy(&exp.stderr));
+            assert!(String::from_utf8_lossy(&exp.stdout).contains("index → labels → experiment"), "{file}");
+        }
     }
 }
 
@@ -203,7 +205,15 @@ fn an_experiment_stage_with_a_bad_value_is_refused_before_anything_runs() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = tmp.path().join("lake");
     let roots = toml_path(&Path::new(env!("CARGO_MANIFEST_DIR")).join("sample_data"));
-    for (bad, says) in [("architectures = [\"cnn\"]", "unknown architecture 'cnn'"), ("folds = 1", "folds must be at least 2"), ("clean = false", "no condition to run"), ("dropout = 0.5", "unknown field `dropout`")] {
+    for (bad, says) in [
+        ("architectures = [\"cnn\"]", "unknown architecture 'cnn'"),
+        ("folds = 1", "folds must be at least 2"),
+        ("clean = false", "no condition to run"),
+        ("dropout = 0.5", "unknown field `dropout`"),
+        ("splits = [\"bandai1\"]", "is not TRAIN>TEST"),
+        ("splits = [\"a>b\"]\nrecipes = [\"30fps+flip\"]", "unknown part 'flip'"),
+        ("splits = [\"a>b\"]\nrandom = [40]", "trains on the clean labels"),
+    ] {
         let file = tmp.path().join("bad.toml");
         std::fs::write(&file, format!("lake = \"{}\"\n[index]\nroots = [\"{roots}\"]\n[experiment]\n{bad}\n", toml_path(&lake))).unwrap();
         let out = bin().arg("run").arg(&file).arg("--check").output().unwrap();

@@ -4,7 +4,6 @@
 mod common;
 
 use std::fs;
-use std::path::Path;
 
 #[test]
 fn report_opens_in_chromium_with_every_section() {

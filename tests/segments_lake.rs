@@ -301,3 +301,46 @@ fn the_shipped_sample_model_segments_sample_data() {
     let r = evaluate_sources(&lake, &SourceRef::labels(contact::SOURCE), &SourceRef::in_table("segments", "*"), &map, Some(&only)).unwrap();
     assert!(r.metrics.all.accuracy > 90.0, "{}", r.metrics.all.accuracy);
 }
+
+/// Viterbi's segments, on real takes and a briefly trained (so flickering) model: they tile every
+/// take, every segment inside a take lasts at least the minimum, and adjacent segments obey the
+/// step grammar read from the class names; arg-max runs of the same probabilities are more.
+#[test]
+fn viterbi_segments_obey_the_step_grammar_and_the_minimum_duration() {
+    use motionlake::segments::decode::Decoder;
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lib) = ort_lib() else { return };
+    let Some((lake, model_path)) = setup(tmp.path(), 3, 5) else { return };
+    let model = SegmentModel::load(&model_path, Some(&lib), 1).unwrap();
+    let id = model.card().model_id.clone();
+    let viterbi = SegmentOptions { decoder: Decoder::Viterbi, min_seconds: Some(0.1), ..SegmentOptions::default() };
+    let s = segment_lake(&lake, &model, &viterbi, &ProgressBar::hidden()).unwrap();
+    assert_eq!(s.decoder, Decoder::Viterbi);
+    let segs = motionlake::labels::table::read_source(&lake, &SourceRef::in_table("segments", id.clone())).unwrap();
+    let side = |p: &str| if p.contains("left") { Some('L') } else if p.contains("right") { Some('R') } else { None };
+    let step = |p: &str| p.ends_with("_step");
+    let mut checked = 0;
+    for take in read::sequences(&lake).unwrap().into_iter().filter(|t| t.ok && t.frame_count > 0) {
+        let list = &segs[&take.sequence_id];
+        let min = (0.1 * take.fps).round() as usize;
+        assert_eq!((list.first().unwrap().start, list.last().unwrap().end), (0, take.frame_count), "{}", take.source_path);
+        for (i, seg) in list.iter().enumerate() {
+            if i > 0 && i + 1 < list.len() {
+                assert!(seg.end - seg.start >= min, "{}: {} lasts {} frames, under {min}", take.source_path, seg.primitive, seg.end - seg.start);
+            }
+        }
+        for w in list.windows(2) {
+            let (a, b) = (w[0].primitive.as_str(), w[1].primitive.as_str());
+            assert_eq!(w[0].end, w[1].start);
+            assert!(!(step(a) && step(b) && side(a) == side(b)), "{}: {a} then {b} at frame {}", take.source_path, w[1].start);
+            assert!(!b.starts_with("begin_") || a == "none", "{}: {a} then {b}", take.source_path);
+            assert!(!a.starts_with("end_") || b == "none", "{}: {a} then {b}", take.source_path);
+            checked += 1;
+        }
+    }
+    assert!(checked > 20, "{checked} boundaries");
+    let decoded = s.segments;
+    let argmax = segment_lake(&lake, &model, &SegmentOptions { force: true, ..SegmentOptions::default() }, &ProgressBar::hidden()).unwrap();
+    assert_eq!(argmax.decoder, Decoder::Argmax);
+    assert!(decoded < argmax.segments, "Viterbi {decoded} segments, arg-max {}", argmax.segments);
+}

@@ -29,6 +29,14 @@ use motionlake::model::experiment::{self, ArchResult, ExperimentSettings};
 /// parameters, receptive field and training time per network. --output DIR also writes
 /// comparison.md, comparison.json and accuracy-vs-noise.png (thesis Fig. 7.16) there.
 ///
+/// With --split, it runs the cross-dataset protocol instead: for every split, --recipe, label
+/// map (--label-maps) and --arch, one model is trained on the clean labels of the takes whose
+/// path contains a part of TRAIN and scored on every take of TEST, which it never saw, in the
+/// takes' own frames. pipelines/experiments/cross-dataset.toml runs both directions between the
+/// permissive corpus and Bandai Namco's:
+///
+///   motionlake experiment --lake lake --split 'permissive/>bandai1/' ///       --split 'bandai1/>permissive/cmu/,permissive/games105/' ///       --recipe native,30fps,30fps+mirror,30fps+mirror+speed --label-maps walk-3,mixed-10
+///
 /// This is conditions x networks x folds training runs. pipelines/experiments/thesis-comparison.toml
 /// runs the whole comparison, corpus indexing and auto-labels included, from one file:
 ///
@@ -63,6 +71,16 @@ pub fn run(args: ExperimentArgs) -> anyhow::Result<ExitCode> {
     let lake = Lake::open(&args.lake)?;
     let settings = args.settings;
     let command = shell_line(&std::env::args().collect::<Vec<_>>());
+    if settings.is_cross_dataset() {
+        let results = experiment::run_cross_settings(&lake, &settings, &command, args.report.as_deref(), &progress(args.quiet))?;
+        if !args.quiet {
+            if let Some(dir) = &settings.output {
+                eprintln!("results: {}", dir.join("cross-dataset.md").display());
+            }
+        }
+        print!("{}", motionlake::model::crossdata::markdown(&results, &experiment::cross_preamble(&settings, &command)));
+        return Ok(ExitCode::SUCCESS);
+    }
     let results = experiment::run_settings(&lake, &settings, &command, args.report.as_deref(), &progress(args.quiet))?;
     print_timings(&results, &settings, args.quiet);
     print!("{}", experiment::comparison_markdown(&results, &experiment::preamble(&lake, &settings, &command)?));

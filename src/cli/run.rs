@@ -95,6 +95,9 @@ impl Observer for Printer {
                 super::experiment::print_timings(results, settings, self.quiet);
                 println!("experiment: {}{}", outcome.counts(), settings.output.as_ref().map_or(String::new(), |d| format!("; results in {}", d.join("comparison.md").display())));
             }
+            StageOutcome::CrossDataset(_, settings) => {
+                println!("experiment: {}{}", outcome.counts(), settings.output.as_ref().map_or(String::new(), |d| format!("; results in {}", d.join("cross-dataset.md").display())));
+            }
             StageOutcome::Segment(s) => super::segment::print_summary(s),
             StageOutcome::Graph(s) => super::graph::print_summary(s),
         }

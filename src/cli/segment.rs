@@ -15,8 +15,18 @@ use motionlake::segments::{SegmentConfig, SegmentOptions, SegmentSummary};
 /// publishes two tables:
 ///
 ///   frame_predictions   one row per frame: primitive, confidence, every class's probability
-///   segments            one row per run of the most probable class: primitive, start/end
-///                       frame and time, mean and minimum confidence
+///   segments            one row per segment: primitive, start/end frame and time, mean and
+///                       minimum confidence of its primitive
+///
+/// Segments are decoded from the probabilities by Viterbi (--decode viterbi, the default): the
+/// most probable labelling in which every primitive lasts at least --min-duration (0.1 s) and
+/// steps obey their grammar (left and right alternate, a begin step follows none, an end step
+/// precedes it). --decode argmax gives the maximal runs of each frame's most probable class.
+///
+/// A model trained with a time base (every `train` since 0.1: 30 fps) sees each take resampled
+/// to that rate, from its canonical positions; its probabilities are mapped back onto the take's
+/// own frames, so both tables are in the take's frames and tile it. Older models run every take
+/// at its own rate, as before, and the summary says so.
 ///
 /// Rows carry the model's id (a content hash), so several models live side by side; a rerun
 /// with the same model skips what it already did (but redoes takes whose file changed since),
@@ -115,6 +125,12 @@ pub fn print_summary(s: &SegmentSummary) {
         );
         let classes: Vec<String> = s.per_class.iter().map(|(c, n)| format!("{c} {n}")).collect();
         println!("  segments per class: {}", classes.join(", "));
+        println!("  segments decoded by {}", s.decoder.as_str());
+        match s.frame_rate {
+            Some(rate) if s.resampled > 0 => println!("  time base {rate} fps: {} takes resampled to it, results mapped back onto their own frames", s.resampled),
+            Some(rate) => println!("  time base {rate} fps: every take was at it already"),
+            None => println!("  the model has no time base (trained before it existed): every take ran at its own frame rate; retrain for one"),
+        }
         if s.already_segmented > 0 {
             println!("  {} takes were already segmented by this model (kept)", s.already_segmented);
         }
@@ -135,9 +151,10 @@ pub fn print_summary(s: &SegmentSummary) {
 
 /// Runs `segment`.
 pub fn run(args: SegmentArgs) -> anyhow::Result<ExitCode> {
+    args.config.validate()?;
     let lake = Lake::open(&args.lake)?;
     let only = super::labels::selected(&lake, &args.sequence)?;
-    let options = SegmentOptions { force: args.config.force, only, run_id: None };
+    let options = SegmentOptions { only, ..args.config.options() };
     let model = load_model(&args.config.model, &args.runtime)?;
     let summary = segment(&lake, &model, &args.runtime, &options, args.quiet || args.json)?;
     if args.json {

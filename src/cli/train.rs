@@ -13,6 +13,7 @@ use motionlake::lake::{write_atomic, Lake};
 use motionlake::model::onnx;
 use motionlake::model::config::TrainConfig;
 use motionlake::model::{ArchKind, Architecture, Model};
+use motionlake::model::calibrate::HeldOutFrames;
 use motionlake::model::train::{self, EpochReport, Example, Holdout, TrainOptions};
 use serde_json::json;
 
@@ -44,17 +45,35 @@ use serde_json::json;
 /// epoch, only as many random frames of each class as the rarest class has (thesis §5.2.2, the
 /// Dense-FFN's class-balanced training).
 ///
+/// One time base: every take is resampled to --frame-rate (30 fps by default) before the network,
+/// from its canonical positions (the image is then made as `index` makes it), so the receptive
+/// field spans the same seconds whatever rate an archive was captured at. The rate is stored in
+/// the model; `segment` resamples each take to it and maps the probabilities back onto the take's
+/// own frames. --native-rate trains as models before the time base did.
+///
+/// Augmentation, drawn per take and epoch from --seed (reproducible): half the takes are
+/// mirrored (left and right joints swapped, the lateral axis negated, left and right classes
+/// swapped; --no-mirror), and each is played at a speed drawn from --speed (0.8-1.25x;
+/// --no-speed). --noise SIGMA adds Gaussian noise to every position (in leg lengths; off by
+/// default). docs/cross-dataset has the ablation behind these defaults.
+///
 /// Takes are held out by take, never by frame: --holdout F keeps a seeded fraction aside and
 /// reports its metrics every epoch; --folds K runs K-fold cross-validation first (each take is
 /// held out once), then trains the exported model on all takes. --receptive-field-study trains
 /// w = 1, 3 and 5 on the same split and prints thesis Table 7.1 with held-out accuracy.
 ///
+/// Confidence is calibrated: a temperature is fitted on the held-out takes (or, with --folds, on
+/// every fold's held-out takes) to minimize their negative log-likelihood, stored in the model and
+/// applied by `segment`; the summary prints the expected calibration error before and after.
+///
 /// The ONNX file carries everything inference needs in its metadata (labels, image settings,
-/// architecture, a training summary); `motionlake segment --model FILE` reads it.
+/// architecture, frame rate, temperature, a training summary); `motionlake segment --model FILE`
+/// reads it.
 ///
 /// Options can come from a TOML file (--config): keys are the long option names with '_' for
 /// '-' (lake, labels, label_map, output, width, filters, epochs, batch, learning_rate, dropout,
-/// seed, holdout, folds, sequence, arch, input_range, balance); options on the command line win.
+/// seed, holdout, folds, sequence, arch, input_range, balance, frame_rate, native_rate, no_mirror,
+/// speed, no_speed, noise); options on the command line win.
 ///
 /// Examples:
 ///
@@ -197,7 +216,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     }
     let only = super::labels::selected(&lake, &config.sequence)?;
     let source = config.source();
-    let data = train::load_training_data(&lake, &source, &map, only.as_ref())?;
+    let frame_rate = config.frame_rate();
+    let load = train::LoadOptions { only: only.as_ref(), frame_rate, positions: !options.augment.is_off() };
+    let data = train::load_training_data_with(&lake, &source, &map, &load)?;
     let examples: Vec<&Example> = data.examples.iter().collect();
     let classes = map.classes.clone();
     let arch_for = |w: usize| config.architecture_with_width(data.image.height, classes.len(), Some(w));
@@ -211,6 +232,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             examples.iter().map(|e| e.frames).sum::<usize>(),
             map.name
         );
+        let rate = frame_rate.map_or("each take at its own frame rate (--native-rate)".to_string(), |r| format!("on a {r} fps time base"));
+        eprintln!("  {rate}; augmentation: {}", options.augment.describe());
         if !data.without_image.is_empty() {
             eprintln!("  {} labelled takes have no motion image (not mapped) and are left out", data.without_image.len());
         }
@@ -228,6 +251,9 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     });
     let mut summary_lines: Vec<String> = Vec::new();
 
+    // Held-out frames the exported model's temperature is fitted on: its own held-out takes, or
+    // else every fold's.
+    let mut cv_frames = HeldOutFrames::new(classes.len());
     // Cross-validation.
     if let Some(k) = folds {
         let mut fold_reports = Vec::new();
@@ -240,6 +266,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             let last = t.epochs.last().copied();
             summary_lines.push(format!("fold {}/{k}: train {:.1}%  held-out {}", index + 1, last.map_or(0.0, |l| l.train_accuracy), metrics_line(m)));
             pooled.extend(t.holdout_takes);
+            cv_frames.add_predictions(&t.net, &held)?;
             fold_reports.push(json!({ "fold": index, "train_takes": tr.len(), "held_out_takes": held.len(), "train_accuracy": last.map(|l| l.train_accuracy), "held_out": metrics_json(m) }));
         }
         let all = evaluate(&pooled, &classes);
@@ -317,6 +344,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
             "learning_rate": options.learning_rate,
             "dropout": options.dropout_for(&arch),
             "balance": options.balance,
+            "frame_rate": frame_rate,
+            "augmentation": options.augment,
             "seed": options.seed,
             "final_loss": last.loss,
             "train_accuracy": last.train_accuracy,
@@ -334,7 +363,19 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         if let Some(cv) = report.get("cross_validation") {
             training["cross_validation"] = cv["pooled"].clone();
         }
-        let card = train::model_card(&trained.net, &map, &data.image, training);
+        let mut frames = HeldOutFrames::new(classes.len());
+        frames.add_predictions(&trained.net, &helds)?;
+        let (fitted_on, frames) = if frames.is_empty() { ("the folds' held-out takes", &cv_frames) } else { ("the held-out takes", &frames) };
+        let calibration = frames.fit();
+        if let Some(c) = &calibration {
+            training["calibration"] = json!({ "temperature": c.temperature, "ece_before": c.ece_before, "ece_after": c.ece_after, "frames": c.frames, "fitted_on": fitted_on });
+            summary_lines.push(format!(
+                "calibration: temperature {:.2} fitted on {} frames of {fitted_on}; expected calibration error {:.1}% -> {:.1}%",
+                c.temperature, c.frames, c.ece_before, c.ece_after
+            ));
+        }
+        let mut card = train::model_card(&trained.net, &map, &data.image, training);
+        card.temperature = calibration.map(|c| c.temperature);
         let bytes = onnx::export(&trained.net, &card)?;
         let model_id = onnx::model_id(&trained.net, &card)?;
         if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {

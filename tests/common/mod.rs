@@ -193,6 +193,8 @@ pub fn card_for(arch: &motionlake::model::Architecture) -> motionlake::model::Mo
         image_frame: "body".to_string(),
         image_scaling: "per_take".to_string(),
         dataset_ranges: None,
+        frame_rate: None,
+        temperature: None,
         training: serde_json::json!({ "note": "randomly initialized, untrained" }),
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
     }

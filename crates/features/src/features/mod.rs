@@ -47,6 +47,7 @@ mod profiles;
 pub mod render;
 pub mod resize;
 mod structure;
+pub mod timebase;
 
 pub use canonical::{
     builtin_profiles, frame_pose, map_skeleton, map_take, map_with, rest_pose, CanonicalJoint, CanonicalMapping,
@@ -61,3 +62,4 @@ pub use profiles::Profile;
 pub use motionlake_viz::{Canvas, PRIMITIVE_COLOURS, UNLABELLED};
 pub use render::{render_png, render_png_with, render_rgb, LabelStrip, RenderOptions};
 pub use resize::Resampler;
+pub use timebase::{mirrored, TimeBase};

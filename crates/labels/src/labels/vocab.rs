@@ -140,6 +140,25 @@ pub fn is_id(s: &str) -> bool {
 }
 
 impl LabelMap {
+    /// The class of each class in a mirror image: a class whose name says `left` becomes the one
+    /// that says `right` instead, and the other way round, where the map has it; every other class
+    /// is its own mirror. Training mirrors takes with it (left/right augmentation).
+    pub fn mirror_classes(&self) -> Vec<usize> {
+        let swap = |name: &str| -> String {
+            name.split('_').map(|w| match w {
+                "left" => "right",
+                "right" => "left",
+                w => w,
+            }).collect::<Vec<_>>().join("_")
+        };
+        (0..self.classes.len())
+            .map(|c| {
+                let other = swap(&self.classes[c]);
+                self.classes.iter().position(|k| *k == other).unwrap_or(c)
+            })
+            .collect()
+    }
+
     /// Parses and checks a map; `origin` names the file in messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<LabelMap, LabelError> {
         let bad = |message: String| LabelError::Map { origin: origin.to_string(), message };
@@ -307,6 +326,30 @@ mod tests {
         for p in PRIMITIVES {
             assert_eq!(m10.map(p), m10.class_index(p).map(Target::Class));
         }
+    }
+
+    #[test]
+    fn mirrored_classes_swap_left_and_right_steps_only() {
+        let m10 = LabelMap::builtin("mixed-10").unwrap();
+        let mirror = m10.mirror_classes();
+        let name = |c: usize| m10.classes[mirror[c]].as_str();
+        let pairs: Vec<(&str, &str)> = m10.classes.iter().enumerate().map(|(c, k)| (k.as_str(), name(c))).collect();
+        assert_eq!(
+            pairs,
+            [
+                ("none", "none"),
+                ("begin_right_step", "begin_left_step"),
+                ("begin_left_step", "begin_right_step"),
+                ("right_step", "left_step"),
+                ("left_step", "right_step"),
+                ("end_right_step", "end_left_step"),
+                ("end_left_step", "end_right_step"),
+                ("turn", "turn"),
+                ("reach", "reach"),
+                ("retrieve", "retrieve"),
+            ]
+        );
+        assert_eq!(LabelMap::builtin("walk-3").unwrap().mirror_classes(), [0, 2, 1]);
     }
 
     #[test]

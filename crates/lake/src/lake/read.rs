@@ -371,6 +371,11 @@ pub fn image_infos(lake: &Lake) -> Result<HashMap<String, ImageInfo>, LakeError>
 /// The canonical positions of every mapped take (from `motion_images.local_positions`, with the
 /// leg length and local frame recorded in `sequences`), by `sequence_id`.
 pub fn canonical_positions(lake: &Lake) -> Result<HashMap<String, crate::features::CanonicalPositions>, LakeError> {
+    canonical_positions_of(lake, None)
+}
+
+/// [`canonical_positions`] of the `wanted` takes only (all when `None`).
+pub fn canonical_positions_of(lake: &Lake, wanted: Option<&HashSet<String>>) -> Result<HashMap<String, crate::features::CanonicalPositions>, LakeError> {
     use crate::features::{CanonicalPositions, LocalFrame};
     let mut info: HashMap<String, (f32, LocalFrame)> = HashMap::new();
     for b in lake.read_table("sequences")? {
@@ -389,7 +394,7 @@ pub fn canonical_positions(lake: &Lake) -> Result<HashMap<String, crate::feature
         }
     }
     let t = "motion_images";
-    let lists = lists_per_take(lake, t, "local_positions", Some(crate::features::CANONICAL_COUNT * 3), None)?;
+    let lists = lists_per_take(lake, t, "local_positions", Some(crate::features::CANONICAL_COUNT * 3), wanted)?;
     let mut out = HashMap::new();
     for (id, (frames, xyz)) in lists {
         let Some(&(leg_length, frame)) = info.get(&id) else {

@@ -86,9 +86,18 @@ impl ArchKind {
         }
     }
 
-    /// The input range the thesis used (§7.5.4): [0, 255] for its own models, [−1, 1] for the
-    /// benchmarks.
+    /// The input range new networks read: [−1, 1] for every family. The thesis fed DT-FCN the
+    /// bytes ([`thesis_input_range`](Self::thesis_input_range)); on the same folds and seeds
+    /// DT-FCN on [−1, 1] reaches 79.9 % held-out after 20 epochs against 55.3 % on bytes
+    /// (docs/model.md), because a first layer of 2,016 inputs at 0..255 starts far from where Adam's
+    /// step of 1e-3 moves it in a few hundred steps.
     pub fn default_input_range(self) -> InputRange {
+        InputRange::Symmetric
+    }
+
+    /// The input range the thesis used (§7.5.4): [0, 255] for its own models, [−1, 1] for the
+    /// benchmarks. Its tables compare only with networks that read it.
+    pub fn thesis_input_range(self) -> InputRange {
         match self {
             ArchKind::Dtfcn => InputRange::Bytes,
             _ => InputRange::Symmetric,

@@ -32,6 +32,15 @@ pub struct ModelCard {
     pub image_scaling: String,
     /// Dataset ranges (leg lengths) when `image_scaling` is `dataset`: min then max per axis.
     pub dataset_ranges: Option<([f32; 3], [f32; 3])>,
+    /// The frame rate the network works at: inference resamples each take to it and maps the
+    /// probabilities back onto the take's own frames. `None` for models trained before the time
+    /// base, which run every take at its own rate (and whose cards, without the key, hash as before).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub frame_rate: Option<f64>,
+    /// The temperature its probabilities are read at ([`super::calibrate`]), fitted on held-out
+    /// takes; `None` (as 1) for models trained without held-out takes or before calibration.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub temperature: Option<f64>,
     /// How it was trained: a free-form summary (takes, frames, epochs, seed, label source, metrics).
     pub training: serde_json::Value,
     /// The motionlake version that wrote it.
@@ -51,6 +60,12 @@ impl ModelCard {
                 self.labels.len(),
                 self.architecture.classes
             )));
+        }
+        if let Some(r) = self.frame_rate.filter(|r| !(r.is_finite() && *r > 0.0)) {
+            return Err(ModelError::new(format!("the model's frame rate {r} is not a positive number")));
+        }
+        if let Some(t) = self.temperature.filter(|t| !(t.is_finite() && *t > 0.0)) {
+            return Err(ModelError::new(format!("the model's temperature {t} is not a positive number")));
         }
         if self.receptive_field != self.architecture.receptive_field() {
             return Err(ModelError::new(format!("receptive field {} does not match the architecture's {}", self.receptive_field, self.architecture.receptive_field())));

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use super::input::{Augmentation, DEFAULT_FRAME_RATE};
 use super::train::TrainOptions;
 use super::{ArchKind, Architecture, InputRange};
 use crate::config::ConfigError;
@@ -66,6 +67,37 @@ pub struct TrainConfig {
     #[arg(long)]
     #[serde(default)]
     pub balance: bool,
+
+    /// Put every take on this frame rate's time base before the network, and record it in the
+    /// model: `segment` then resamples each take to it and maps the results back onto the take's
+    /// own frames [default: 30].
+    #[arg(long, value_name = "FPS", conflicts_with = "native_rate")]
+    pub frame_rate: Option<f64>,
+
+    /// No time base: train and segment every take at its own frame rate (models before 0.1
+    /// worked so).
+    #[arg(long)]
+    #[serde(default)]
+    pub native_rate: bool,
+
+    /// Do not mirror takes in training (by default half the takes of every epoch are mirrored:
+    /// left and right joints and classes swapped).
+    #[arg(long)]
+    #[serde(default)]
+    pub no_mirror: bool,
+
+    /// Speed factors, drawn per take and epoch, log-uniform in LO,HI [default: 0.8,1.25].
+    #[arg(long, value_name = "LO,HI", value_delimiter = ',', num_args = 2, conflicts_with = "no_speed")]
+    pub speed: Option<Vec<f64>>,
+
+    /// Do not change the speed of takes in training.
+    #[arg(long)]
+    #[serde(default)]
+    pub no_speed: bool,
+
+    /// Gaussian noise on every position in training, σ in leg lengths [default: 0, off].
+    #[arg(long, value_name = "SIGMA")]
+    pub noise: Option<f64>,
 
     /// Passes over the training takes [default: 100].
     #[arg(long, value_name = "N")]
@@ -138,6 +170,12 @@ impl TrainConfig {
             filters: self.filters.or(file.filters),
             input_range: self.input_range.or(file.input_range),
             balance: self.balance || file.balance,
+            frame_rate: if self.native_rate { None } else { self.frame_rate.or(file.frame_rate) },
+            native_rate: self.native_rate || (self.frame_rate.is_none() && file.native_rate),
+            no_mirror: self.no_mirror || file.no_mirror,
+            no_speed: self.no_speed || (self.speed.is_none() && file.no_speed),
+            speed: if self.no_speed { None } else { self.speed.or(file.speed) },
+            noise: self.noise.or(file.noise),
             epochs: self.epochs.or(file.epochs),
             batch: self.batch.or(file.batch),
             learning_rate: self.learning_rate.or(file.learning_rate),
@@ -166,6 +204,13 @@ impl TrainConfig {
         if let Some(p) = o.dropout.filter(|p| !(0.0..1.0).contains(p)) {
             return Err(bad("dropout", format!("must be at least 0 and below 1, not {p}")));
         }
+        if let Some(r) = self.frame_rate.filter(|r| !(r.is_finite() && *r > 0.0 && *r <= 1000.0)) {
+            return Err(bad("frame_rate", format!("must be a rate above 0 and at most 1000 fps, not {r}")));
+        }
+        if self.speed.as_ref().is_some_and(|s| s.len() != 2) {
+            return Err(bad("speed", "takes two factors, LO,HI".into()));
+        }
+        o.augment.validate().map_err(|e| bad(if self.noise.is_some() && o.augment.noise != 0.0 { "noise" } else { "speed" }, e.to_string()))?;
         if let Some(f) = self.holdout.filter(|f| !(0.0..1.0).contains(f)) {
             return Err(bad("holdout", format!("must be a fraction at least 0 and below 1, not {f}")));
         }
@@ -191,10 +236,31 @@ impl TrainConfig {
         self.label_map.as_deref().unwrap_or(DEFAULT_MAP)
     }
 
+    /// The time base: `frame_rate`, else [`DEFAULT_FRAME_RATE`], or `None` with `native_rate`.
+    pub fn frame_rate(&self) -> Option<f64> {
+        (!self.native_rate).then(|| self.frame_rate.unwrap_or(DEFAULT_FRAME_RATE))
+    }
+
+    /// The augmentation: [`Augmentation::recipe`] less what is turned off; none with `balance`,
+    /// whose per-epoch frame draw needs every take's frames as they are.
+    pub fn augmentation(&self) -> Augmentation {
+        if self.balance {
+            return Augmentation::default();
+        }
+        let recipe = Augmentation::recipe();
+        let speed = match (&self.speed, self.no_speed) {
+            (_, true) => [1.0, 1.0],
+            (Some(s), false) if s.len() == 2 => [s[0], s[1]],
+            _ => recipe.speed,
+        };
+        Augmentation { mirror: recipe.mirror && !self.no_mirror, speed, noise: self.noise.unwrap_or(recipe.noise) }
+    }
+
     /// The training options, defaults filled in.
     pub fn options(&self) -> TrainOptions {
         let defaults = TrainOptions::default();
         TrainOptions {
+            augment: self.augmentation(),
             epochs: self.epochs.unwrap_or(defaults.epochs),
             batch: self.batch.unwrap_or(defaults.batch),
             learning_rate: self.learning_rate.unwrap_or(defaults.learning_rate),
@@ -245,6 +311,21 @@ mod tests {
         let c = line.over(file.clone());
         assert_eq!((c.epochs, c.batch, c.folds, c.holdout), (Some(2), Some(4), None, Some(0.3)));
         assert_eq!(TrainConfig::default().over(file.clone()), file, "an empty command line keeps the file");
+    }
+
+    #[test]
+    fn time_base_and_augmentation_default_on_and_turn_off() {
+        let c = TrainConfig::default();
+        assert_eq!((c.frame_rate(), c.options().augment), (Some(30.0), Augmentation::recipe()));
+        let off = TrainConfig { native_rate: true, no_mirror: true, no_speed: true, ..TrainConfig::default() };
+        assert_eq!((off.frame_rate(), off.options().augment.is_off()), (None, true));
+        let file = TrainConfig { native_rate: true, speed: Some(vec![0.9, 1.1]), ..TrainConfig::default() };
+        let line = TrainConfig { frame_rate: Some(60.0), ..TrainConfig::default() };
+        let c = line.over(file);
+        assert_eq!((c.frame_rate(), c.options().augment.speed), (Some(60.0), [0.9, 1.1]), "a rate on the line beats the file's native_rate");
+        assert!(TrainConfig { balance: true, ..TrainConfig::default() }.options().augment.is_off());
+        assert!(TrainConfig { speed: Some(vec![2.0, 1.0]), ..TrainConfig::default() }.validate().is_err());
+        assert!(TrainConfig { frame_rate: Some(0.0), ..TrainConfig::default() }.validate().is_err());
     }
 
     #[test]

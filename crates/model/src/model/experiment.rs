@@ -11,7 +11,8 @@
 
 use serde::Serialize;
 
-use super::arch::{ArchKind, Architecture};
+use super::arch::{ArchKind, Architecture, InputRange};
+use super::crossdata::{self, CrossResult, CrossSettings, Recipe, Split};
 use super::ops::IGNORE_TARGET;
 use super::train::{self, Example, TrainOptions};
 use super::ModelError;
@@ -167,11 +168,16 @@ pub struct ArchSpec {
 
 impl ArchSpec {
     /// Parses a name: a family (`dtfcn`, `ffn`, `edtcn`, `dilatedtcn`, `bilstm`) with its thesis
-    /// sizes, `dtfcn-w<W>` for another kernel width, `<family>-balanced` for balanced frames.
+    /// sizes, `dtfcn-w<W>` for another kernel width, then `-bytes` for input 0..255 (the thesis'
+    /// choice for DT-FCN) and `-balanced` for balanced frames.
     pub fn parse(name: &str, height: usize, classes: usize) -> Result<ArchSpec, ModelError> {
         let (base, balance) = match name.strip_suffix("-balanced") {
             Some(b) => (b, true),
             None => (name, false),
+        };
+        let (base, bytes) = match base.strip_suffix("-bytes") {
+            Some(b) => (b, true),
+            None => (base, false),
         };
         let (family, width) = match base.split_once("-w") {
             Some((f, w)) => (f, Some(w.parse::<usize>().map_err(|_| ModelError::new(format!("architecture '{name}': '{w}' is not a kernel width")))?)),
@@ -184,6 +190,9 @@ impl ArchSpec {
         let mut architecture = Architecture { height, ..Architecture::default_for(kind, classes) };
         if let Some(w) = width {
             architecture.width = w;
+        }
+        if bytes {
+            architecture.input_range = InputRange::Bytes;
         }
         architecture.validate().map_err(|e| ModelError::new(format!("architecture '{name}': {e}")))?;
         Ok(ArchSpec { name: name.to_string(), architecture, balance })
@@ -299,7 +308,7 @@ pub fn thesis_table_accuracy(spec: &ArchSpec, condition: &Condition) -> Option<f
         (ArchKind::Dilatedtcn, [87.50, 85.48, 80.62], [89.04, 86.80, 86.01]),
     ];
     let a = &spec.architecture;
-    if spec.balance || a.input_range != a.kind.default_input_range() {
+    if spec.balance || a.input_range != a.kind.thesis_input_range() {
         return None;
     }
     if a.kind == ArchKind::Dtfcn {
@@ -335,7 +344,7 @@ fn thesis_train_accuracy(spec: &ArchSpec) -> Option<f64> {
         ArchKind::Dtfcn if a.width == 3 => Some(95.42),
         _ => None,
     }
-    .filter(|_| !spec.balance)
+    .filter(|_| !spec.balance && a.input_range == a.kind.thesis_input_range())
 }
 
 /// The thesis' `#P` (Tables 7.1, 7.2) for the shapes it reports, at C = 10.
@@ -519,6 +528,9 @@ fn default_label_map() -> String {
 fn default_architectures() -> Vec<String> {
     vec!["dtfcn".to_string()]
 }
+fn default_recipes() -> Vec<String> {
+    vec!["30fps+mirror+speed".to_string()]
+}
 fn default_true() -> bool {
     true
 }
@@ -588,10 +600,26 @@ pub struct ExperimentSettings {
     #[arg(long, value_name = "N", default_value_t = default_seed())]
     #[serde(default = "default_seed")]
     pub noise_seed: u64,
-    /// Write comparison.md, comparison.json and accuracy-vs-noise.png into this folder.
+    /// Write comparison.md, comparison.json and accuracy-vs-noise.png into this folder
+    /// (cross-dataset.md and cross-dataset.json with --split).
     #[arg(long, short, value_name = "DIR")]
     #[serde(default)]
     pub output: Option<std::path::PathBuf>,
+    /// Run the cross-dataset protocol instead of the label-noise comparison: train on the takes
+    /// whose path contains one of TRAIN's parts, test on TEST's (`permissive/>bandai1/`);
+    /// repeatable.
+    #[arg(long = "split", value_name = "TRAIN>TEST")]
+    #[serde(default)]
+    pub splits: Vec<String>,
+    /// Cross-dataset recipes, comma-separated: `native` or `<R>fps`, then `+mirror`, `+speed`,
+    /// `+noise` (e.g. `native,30fps,30fps+mirror+speed`).
+    #[arg(long = "recipe", value_name = "RECIPE", value_delimiter = ',', default_value = "30fps+mirror+speed")]
+    #[serde(default = "default_recipes")]
+    pub recipes: Vec<String>,
+    /// Cross-dataset label maps, comma-separated [default: --label-map].
+    #[arg(long, value_name = "MAP", value_delimiter = ',')]
+    #[serde(default)]
+    pub label_maps: Vec<String>,
 }
 
 impl ExperimentSettings {
@@ -607,8 +635,36 @@ impl ExperimentSettings {
         out
     }
 
+    /// True when this runs the cross-dataset protocol (splits given).
+    pub fn is_cross_dataset(&self) -> bool {
+        !self.splits.is_empty()
+    }
+
+    /// The label maps the cross-dataset protocol trains with.
+    pub fn cross_label_maps(&self) -> Vec<String> {
+        if self.label_maps.is_empty() {
+            vec![self.label_map.clone()]
+        } else {
+            self.label_maps.clone()
+        }
+    }
+
     /// Checks values that need no lake: conditions, counts, architecture names.
     pub fn validate(&self) -> Result<(), ModelError> {
+        if self.is_cross_dataset() {
+            for s in &self.splits {
+                Split::parse(s)?;
+            }
+            if self.recipes.is_empty() {
+                return Err(ModelError::new("the cross-dataset protocol needs at least one recipe"));
+            }
+            for r in &self.recipes {
+                Recipe::parse(r)?;
+            }
+            if !self.random.is_empty() || !self.boundary_noise.is_empty() || !self.mask_boundaries.is_empty() {
+                return Err(ModelError::new("the cross-dataset protocol trains on the clean labels: leave out random, boundary_noise and mask_boundaries"));
+            }
+        }
         if self.conditions().is_empty() {
             return Err(ModelError::new("no condition to run: keep clean, or give random / boundary_noise / mask_boundaries"));
         }
@@ -656,7 +712,6 @@ pub fn preamble(lake: &Lake, s: &ExperimentSettings, command: &str) -> Result<St
 /// (comparison.json, comparison.md, accuracy-vs-noise.png), each written atomically. `command`
 /// is the line that reproduces it.
 pub fn run_settings(lake: &Lake, settings: &ExperimentSettings, command: &str, report: Option<&std::path::Path>, bar: &indicatif::ProgressBar) -> Result<Vec<ArchResult>, ModelError> {
-    use crate::lake::write_atomic;
     let err = |e: &dyn std::fmt::Display| ModelError::new(e.to_string());
     settings.validate()?;
     let map = LabelMap::load(&settings.label_map).map_err(|e| err(&e))?;
@@ -667,22 +722,12 @@ pub fn run_settings(lake: &Lake, settings: &ExperimentSettings, command: &str, r
     let conditions = settings.conditions();
     let options = TrainOptions { epochs: settings.epochs, batch: settings.batch, seed: settings.seed, eval_every: settings.epochs, ..TrainOptions::default() };
     bar.set_length((conditions.len() * specs.len() * settings.folds * settings.epochs) as u64);
-    if let Some(dir) = &settings.output {
-        std::fs::create_dir_all(dir).map_err(|e| ModelError::new(format!("creating {}: {e}", dir.display())))?;
-    }
+    create_output(settings)?;
     let head = preamble(lake, settings, command)?;
     let write = |results: &[ArchResult]| -> Result<(), ModelError> {
-        let json = serde_json::to_string_pretty(&serde_json::json!({ "settings": settings, "command": command, "results": results })).map_err(|e| err(&e))?;
-        let at = |path: &std::path::Path, bytes: &[u8]| write_atomic(path, bytes).map_err(|e| ModelError::new(format!("writing {}: {e}", path.display())));
-        if let Some(path) = report {
-            at(path, json.as_bytes())?;
-        }
-        if let Some(dir) = &settings.output {
-            at(&dir.join("comparison.json"), json.as_bytes())?;
-            at(&dir.join("comparison.md"), comparison_markdown(results, &head).as_bytes())?;
-            if let Some(plot) = noise_plot(results) {
-                at(&dir.join("accuracy-vs-noise.png"), &plot.png_bytes().map_err(|e| err(&e))?)?;
-            }
+        checkpoint(settings, command, report, "comparison", results, &comparison_markdown(results, &head))?;
+        if let (Some(dir), Some(plot)) = (&settings.output, noise_plot(results)) {
+            write_file(&dir.join("accuracy-vs-noise.png"), &plot.png_bytes().map_err(|e| err(&e))?)?;
         }
         Ok(())
     };
@@ -705,6 +750,79 @@ pub fn run_settings(lake: &Lake, settings: &ExperimentSettings, command: &str, r
     Ok(results)
 }
 
+/// Runs the cross-dataset protocol from its settings ([`ExperimentSettings::is_cross_dataset`]),
+/// one `bar` step per epoch, checkpointing cross-dataset.json and cross-dataset.md into
+/// `settings.output` (and the JSON into `report`) after every cell.
+pub fn run_cross_settings(lake: &Lake, settings: &ExperimentSettings, command: &str, report: Option<&std::path::Path>, bar: &indicatif::ProgressBar) -> Result<Vec<CrossResult>, ModelError> {
+    let err = |e: &dyn std::fmt::Display| ModelError::new(e.to_string());
+    settings.validate()?;
+    let maps: Vec<LabelMap> = settings.cross_label_maps().iter().map(|m| LabelMap::load(m).map_err(|e| err(&e))).collect::<Result<_, _>>()?;
+    let clean = SourceRef::labels(settings.labels.clone());
+    let splits: Vec<Split> = settings.splits.iter().map(|s| Split::parse(s)).collect::<Result<_, _>>()?;
+    let recipes: Vec<Recipe> = settings.recipes.iter().map(|r| Recipe::parse(r)).collect::<Result<_, _>>()?;
+    let specs: Vec<ArchSpec> = settings.architectures.iter().map(|a| ArchSpec::parse(a, 224, 10)).collect::<Result<_, _>>()?;
+    let options = TrainOptions { epochs: settings.epochs, batch: settings.batch, seed: settings.seed, ..TrainOptions::default() };
+    let cross = CrossSettings { labels: &clean, label_maps: &maps, networks: &specs, splits: &splits, recipes: &recipes, options: &options };
+    bar.set_length((cross.cells() * settings.epochs) as u64);
+    create_output(settings)?;
+    let head = cross_preamble(settings, command);
+    let write = |results: &[CrossResult]| checkpoint(settings, command, report, "cross-dataset", results, &crossdata::markdown(results, &head));
+    let results = crossdata::run(
+        lake,
+        &cross,
+        |cell, epoch| {
+            bar.set_message(format!("{cell} epoch {epoch}"));
+            bar.inc(1);
+        },
+        write,
+    )?;
+    bar.finish_and_clear();
+    Ok(results)
+}
+
+/// Creates the experiment's output folder, if it has one.
+fn create_output(settings: &ExperimentSettings) -> Result<(), ModelError> {
+    match &settings.output {
+        Some(dir) => std::fs::create_dir_all(dir).map_err(|e| ModelError::new(format!("creating {}: {e}", dir.display()))),
+        None => Ok(()),
+    }
+}
+
+/// Writes `bytes` to `path` atomically.
+fn write_file(path: &std::path::Path, bytes: &[u8]) -> Result<(), ModelError> {
+    crate::lake::write_atomic(path, bytes).map_err(|e| ModelError::new(format!("writing {}: {e}", path.display())))
+}
+
+/// One checkpoint of an experiment's results: the JSON (settings, command, results) into
+/// `report`, and `<stem>.json` with `<stem>.md` (`markdown`) into the output folder, each
+/// written atomically.
+fn checkpoint<R: Serialize>(settings: &ExperimentSettings, command: &str, report: Option<&std::path::Path>, stem: &str, results: &[R], markdown: &str) -> Result<(), ModelError> {
+    let json = serde_json::to_string_pretty(&serde_json::json!({ "settings": settings, "command": command, "results": results })).map_err(|e| ModelError::new(e.to_string()))?;
+    if let Some(path) = report {
+        write_file(path, json.as_bytes())?;
+    }
+    if let Some(dir) = &settings.output {
+        write_file(&dir.join(format!("{stem}.json")), json.as_bytes())?;
+        write_file(&dir.join(format!("{stem}.md")), markdown.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// What the cross-dataset run was, ending in the command that reproduces it.
+pub fn cross_preamble(s: &ExperimentSettings, command: &str) -> String {
+    format!(
+        "Networks {} trained on the clean labels '{}' of the training sources and scored on every take of the test sources, \
+         in the takes' own frames; {} epochs, batch {}, seed {}; label maps {}; recipes {}.\n\nReproduce with:\n\n```\n{command}\n```",
+        s.architectures.join(", "),
+        s.labels,
+        s.epochs,
+        s.batch,
+        s.seed,
+        s.cross_label_maps().join(", "),
+        s.recipes.join(", ")
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -714,6 +832,9 @@ mod tests {
         let s = ArchSpec::parse("dtfcn-w1", 224, 10).unwrap();
         assert_eq!((s.architecture.kind, s.architecture.width, s.balance), (ArchKind::Dtfcn, 1, false));
         assert_eq!(s.architecture.parameter_count(), 225_290);
+        assert_eq!(s.architecture.input_range, InputRange::Symmetric);
+        let s = ArchSpec::parse("dtfcn-w1-bytes", 224, 10).unwrap();
+        assert_eq!((s.architecture.width, s.architecture.input_range), (1, InputRange::Bytes));
         let s = ArchSpec::parse("ffn-balanced", 224, 10).unwrap();
         assert_eq!((s.architecture.kind, s.balance), (ArchKind::Ffn, true));
         assert_eq!(ArchSpec::parse("bilstm", 224, 10).unwrap().architecture.parameter_count(), 378_634);
@@ -729,7 +850,8 @@ mod tests {
         assert_eq!(thesis_table_accuracy(&spec("edtcn"), &Condition::Clean), Some(88.69));
         assert_eq!(thesis_table_accuracy(&spec("dilatedtcn"), &random(90.0)), Some(34.99));
         assert_eq!(thesis_table_accuracy(&spec("bilstm"), &Condition::Corrupted(Corruption::MaskBoundaries { n: 15 })), Some(76.71));
-        assert_eq!(thesis_table_accuracy(&spec("dtfcn"), &Condition::Corrupted(Corruption::BoundaryNoise { n: 10 })), Some(89.03));
+        assert_eq!(thesis_table_accuracy(&spec("dtfcn-bytes"), &Condition::Corrupted(Corruption::BoundaryNoise { n: 10 })), Some(89.03));
+        assert_eq!(thesis_table_accuracy(&spec("dtfcn"), &Condition::Clean), None, "the thesis' DT-FCN read bytes");
         assert_eq!(thesis_table_accuracy(&spec("dtfcn-w1"), &Condition::Clean), None);
         assert_eq!(thesis_table_accuracy(&spec("ffn"), &Condition::Clean), None);
         assert_eq!(thesis_table_accuracy(&spec("edtcn"), &random(35.0)), None);

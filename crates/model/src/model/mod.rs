@@ -6,11 +6,14 @@
 //! runs the exported ONNX graph, so the file a user ships is the model the lake was segmented with.
 
 pub mod arch;
+pub mod calibrate;
 pub mod card;
 pub mod config;
+pub mod crossdata;
 pub mod dtfcn;
 pub mod experiment;
 pub mod graph;
+pub mod input;
 pub mod lstm;
 pub mod net;
 pub mod onnx;

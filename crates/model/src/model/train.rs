@@ -7,17 +7,19 @@
 //! cross-entropy over the batch's scored frames; frames without a class (unlabelled, `ignore`,
 //! masked boundaries) get zero loss.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::sync::Arc;
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::arch::Architecture;
 use super::dtfcn::image_input;
+use super::input::{time_base, Augmentation, Draw, TakeSource};
 use super::ops::{LossStats, IGNORE_TARGET};
 use super::net::Model;
 use super::ModelError;
-use crate::features::MotionImage;
+use crate::features::{MotionImage, Resampler, Scaling, TimeBase};
 use crate::labels::eval::{classes_per_frame, evaluate, Metrics, TakeFrames};
 use motionlake_random::{take_rng, SplitMix64};
 use crate::labels::table::{read_source, SourceRef};
@@ -29,25 +31,60 @@ use crate::lake::{read, Lake};
 pub struct Example {
     /// The take.
     pub sequence_id: String,
-    /// Frames.
+    /// Frames of the input (on the model's time base).
     pub frames: usize,
     /// Network input `[3·H][frames]`, 0..255.
     pub input: Vec<f32>,
-    /// Class per frame, or [`IGNORE_TARGET`].
+    /// Class per input frame, or [`IGNORE_TARGET`].
     pub targets: Vec<i32>,
+    /// How the input's frames sit on the take's own (identity unless resampled).
+    pub time: TimeBase,
+    /// Class per native frame: what held-out predictions are scored against, after they are
+    /// mapped back onto the take's own frames.
+    pub native_targets: Vec<i32>,
+    /// The take as indexed, when it was loaded with its positions: training draws augmented
+    /// inputs from it.
+    pub source: Option<Arc<TakeSource>>,
 }
 
 impl Example {
     /// Builds an example from an image and per-frame classes (`None` = no loss).
     pub fn new(sequence_id: impl Into<String>, image: &MotionImage, classes: &[Option<usize>]) -> Example {
-        let targets = (0..image.frames).map(|f| classes.get(f).copied().flatten().map_or(IGNORE_TARGET, |c| c as i32)).collect();
-        Example { sequence_id: sequence_id.into(), frames: image.frames, input: image_input(image), targets }
+        let targets: Vec<i32> = (0..image.frames).map(|f| classes.get(f).copied().flatten().map_or(IGNORE_TARGET, |c| c as i32)).collect();
+        let time = TimeBase { native_frames: image.frames, step: 1.0, frames: image.frames };
+        Example { sequence_id: sequence_id.into(), frames: image.frames, input: image_input(image), native_targets: targets.clone(), targets, time, source: None }
+    }
+
+    /// The example of `source` on time base `base`, drawn with `draw` (noise seeded by `seed`).
+    pub fn from_source(sequence_id: &str, source: &Arc<TakeSource>, base: &TimeBase, draw: Draw, resampler: &Resampler, seed: u64) -> Result<Example, ModelError> {
+        let mut rng = take_rng(seed, sequence_id);
+        let (image, targets, time) = source.input(base, draw, &mut rng, resampler)?;
+        Ok(Example {
+            sequence_id: sequence_id.to_string(),
+            frames: image.frames,
+            input: image_input(&image),
+            targets,
+            time,
+            native_targets: source.targets.clone(),
+            source: Some(Arc::clone(source)),
+        })
     }
 
     /// Frames with a class.
     pub fn scored(&self) -> usize {
         self.targets.iter().filter(|&&t| t != IGNORE_TARGET).count()
     }
+}
+
+/// What [`load_training_data_with`] loads besides images and labels.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct LoadOptions<'a> {
+    /// Only these takes.
+    pub only: Option<&'a HashSet<String>>,
+    /// Put every take on this frame rate's time base (`None`: each its own).
+    pub frame_rate: Option<f64>,
+    /// Keep each take's positions ([`Example::source`]), which augmentation needs.
+    pub positions: bool,
 }
 
 /// Image settings shared by every example (a model is trained on one kind of image).
@@ -61,6 +98,8 @@ pub struct ImageSettings {
     pub scaling: String,
     /// Dataset ranges when `scaling` is `dataset`.
     pub dataset_ranges: Option<([f32; 3], [f32; 3])>,
+    /// The frame rate every input was put on (`None`: each take's own).
+    pub frame_rate: Option<f64>,
 }
 
 /// Labelled takes of a lake and what was left out.
@@ -76,16 +115,38 @@ pub struct TrainingData {
     pub without_classes: Vec<String>,
 }
 
-/// Reads the takes `source` labels (restricted to `only` when given) with their motion images.
+/// Reads the takes `source` labels (restricted to `only` when given) with their motion images,
+/// each at its own frame rate.
 pub fn load_training_data(lake: &Lake, source: &SourceRef, map: &LabelMap, only: Option<&HashSet<String>>) -> Result<TrainingData, ModelError> {
+    load_training_data_with(lake, source, map, &LoadOptions { only, ..LoadOptions::default() })
+}
+
+/// Reads the takes `source` labels with their motion images, on one time base and with their
+/// positions where `options` asks. A take at the model's rate whose positions are not needed uses
+/// the lake's image as stored; every other input is made from the take's positions.
+pub fn load_training_data_with(lake: &Lake, source: &SourceRef, map: &LabelMap, options: &LoadOptions) -> Result<TrainingData, ModelError> {
     let lake_err = |e: crate::lake::LakeError| ModelError::new(format!("reading the lake: {e}"));
     let labels = read_source(lake, source).map_err(|e| ModelError::new(format!("reading labels '{source}': {e}")))?;
     if labels.is_empty() {
         return Err(ModelError::new(format!("label source '{source}' has no rows; see `motionlake labels auto` or `labels import`")));
     }
+    let only = options.only;
     let wanted: HashSet<String> = labels.keys().filter(|k| only.is_none_or(|o| o.contains(*k))).cloned().collect();
-    let mut images = read::motion_images(lake, Some(&wanted)).map_err(lake_err)?;
+    let rates: HashMap<String, (f64, usize)> = read::sequences(lake).map_err(lake_err)?.into_iter().map(|s| (s.sequence_id, (s.fps, s.frame_count))).collect();
+    // Takes whose input is made from positions: all with `positions`, else those off the rate.
+    let from_positions: HashSet<String> = wanted
+        .iter()
+        .filter(|id| {
+            options.positions
+                || options.frame_rate.is_some_and(|r| rates.get(*id).is_none_or(|&(fps, n)| time_base(n, fps, Some(r)).is_ok_and(|t| !t.is_identity())))
+        })
+        .cloned()
+        .collect();
+    let stored: HashSet<String> = wanted.difference(&from_positions).cloned().collect();
+    let mut images = read::motion_images(lake, Some(&stored)).map_err(lake_err)?;
+    let mut positions = if from_positions.is_empty() { HashMap::new() } else { read::canonical_positions_of(lake, Some(&from_positions)).map_err(lake_err)? };
     let infos = read::image_infos(lake).map_err(lake_err)?;
+    let mirror_classes = map.mirror_classes();
     let mut examples = Vec::new();
     let (mut without_image, mut without_classes) = (Vec::new(), Vec::new());
     let mut settings: Option<(ImageSettings, String)> = None;
@@ -93,15 +154,16 @@ pub fn load_training_data(lake: &Lake, source: &SourceRef, map: &LabelMap, only:
         if !wanted.contains(id) {
             continue;
         }
-        let (Some(image), Some(info)) = (images.remove(id), infos.get(id)) else {
+        let Some(info) = infos.get(id) else {
             without_image.push(id.clone());
             continue;
         };
         let this = ImageSettings {
-            height: image.height,
+            height: info.height,
             frame: info.frame.clone(),
             scaling: info.scaling.clone(),
             dataset_ranges: (info.scaling == "dataset").then_some((info.min, info.max)),
+            frame_rate: options.frame_rate,
         };
         match &settings {
             None => settings = Some((this, id.clone())),
@@ -113,8 +175,30 @@ pub fn load_training_data(lake: &Lake, source: &SourceRef, map: &LabelMap, only:
             }
             Some(_) => {}
         }
-        let classes = classes_per_frame(segments, image.frames, map);
-        let example = Example::new(id.clone(), &image, &classes);
+        let example = if let Some(image) = images.remove(id) {
+            let classes = classes_per_frame(segments, image.frames, map);
+            Example::new(id.clone(), &image, &classes)
+        } else if let Some(p) = positions.remove(id) {
+            let &(fps, _) = rates.get(id).ok_or_else(|| ModelError::new(format!("take {id} has images but no sequences row")))?;
+            let classes = classes_per_frame(segments, p.frames, map);
+            let resampler = Resampler::new(info.height).ok_or_else(|| ModelError::new(format!("take {id}: image height {} is not usable", info.height)))?;
+            let scaling = scaling_of(info);
+            let targets = classes.iter().map(|c| c.map_or(IGNORE_TARGET, |c| c as i32)).collect();
+            let source = Arc::new(TakeSource { positions: p, fps, scaling, targets, mirror_classes: mirror_classes.clone() });
+            let built = time_base(source.positions.frames, fps, options.frame_rate).and_then(|base| Example::from_source(id, &source, &base, Draw::NONE, &resampler, 0));
+            match built {
+                Ok(mut e) => {
+                    if !options.positions {
+                        e.source = None;
+                    }
+                    e
+                }
+                Err(e) => return Err(ModelError::new(format!("take {id}: {e}"))),
+            }
+        } else {
+            without_image.push(id.clone());
+            continue;
+        };
         if example.scored() == 0 {
             without_classes.push(id.clone());
         } else {
@@ -128,6 +212,15 @@ pub fn load_training_data(lake: &Lake, source: &SourceRef, map: &LabelMap, only:
         return Err(ModelError::new(format!("no take labelled by '{source}' has a frame of a class of label map '{}'", map.name)));
     }
     Ok(TrainingData { examples, image, without_image, without_classes })
+}
+
+/// The scaling a take's image was made with, from its `sequences` row.
+pub fn scaling_of(info: &read::ImageInfo) -> Scaling {
+    if info.scaling == "dataset" {
+        Scaling::Dataset { min: info.min, max: info.max }
+    } else {
+        Scaling::PerTake
+    }
 }
 
 /// Which takes are held out.
@@ -231,6 +324,9 @@ pub struct TrainOptions {
     pub seed: u64,
     /// Evaluate the held-out takes every this many epochs (and after the last).
     pub eval_every: usize,
+    /// Augmentation drawn per take and epoch (takes loaded with their positions only).
+    #[serde(default)]
+    pub augment: Augmentation,
 }
 
 impl TrainOptions {
@@ -242,7 +338,7 @@ impl TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
-        TrainOptions { epochs: 100, batch: 8, learning_rate: 1e-3, beta1: 0.9, beta2: 0.999, epsilon: 1e-8, dropout: None, balance: false, seed: 1, eval_every: 1 }
+        TrainOptions { epochs: 100, batch: 8, learning_rate: 1e-3, beta1: 0.9, beta2: 0.999, epsilon: 1e-8, dropout: None, balance: false, seed: 1, eval_every: 1, augment: Augmentation::default() }
     }
 }
 
@@ -357,17 +453,38 @@ pub fn predict_classes(net: &Model, ex: &Example) -> Result<Vec<usize>, ModelErr
     Ok((0..ex.frames).map(|t| (0..c).fold(0, |b, k| if p[k * ex.frames + t] > p[b * ex.frames + t] { k } else { b })).collect())
 }
 
-/// Predicted (candidate) against target (reference) classes of every example, in order.
+/// The network's probabilities for an example on the take's own frames, frame-major
+/// (`[native frames][classes]`): a resampled example's are mapped back in time.
+pub fn native_probabilities(net: &Model, ex: &Example) -> Result<Vec<f32>, ModelError> {
+    let p = net.forward(&ex.input, ex.frames)?;
+    let c = net.architecture().classes;
+    let frame_major: Vec<f32> = (0..ex.frames).flat_map(|t| (0..c).map(move |k| (t, k))).map(|(t, k)| p[k * ex.frames + t]).collect();
+    Ok(ex.time.to_native(&frame_major, c))
+}
+
+/// An example's native classes as the reference of a [`TakeFrames`] whose candidate is `path`.
+pub fn take_frames(ex: &Example, path: Vec<usize>) -> TakeFrames {
+    TakeFrames {
+        sequence_id: ex.sequence_id.clone(),
+        reference: ex.native_targets.iter().map(|&t| (t != IGNORE_TARGET).then_some(t as usize)).collect(),
+        candidate: path.into_iter().map(Some).collect(),
+    }
+}
+
+/// Predicted (candidate) against target (reference) classes of every example, in order, on
+/// each take's own frames: a resampled example's probabilities are mapped back first.
 pub fn predict_takes(net: &Model, examples: &[&Example]) -> Result<Vec<TakeFrames>, ModelError> {
     examples
         .par_iter()
         .map(|ex| {
-            let predicted = predict_classes(net, ex)?;
-            Ok(TakeFrames {
-                sequence_id: ex.sequence_id.clone(),
-                reference: ex.targets.iter().map(|&t| (t != IGNORE_TARGET).then_some(t as usize)).collect(),
-                candidate: predicted.into_iter().map(Some).collect(),
-            })
+            let predicted = if ex.time.is_identity() {
+                predict_classes(net, ex)?
+            } else {
+                let c = net.architecture().classes;
+                let native = native_probabilities(net, ex)?;
+                native.chunks_exact(c).map(|f| (0..c).fold(0, |b, k| if f[k] > f[b] { k } else { b })).collect()
+            };
+            Ok(take_frames(ex, predicted))
         })
         .collect()
 }
@@ -417,6 +534,15 @@ pub fn train(
     if let Some(bad) = train.iter().chain(holdout).find(|e| e.input.len() != inputs * e.frames) {
         return Err(ModelError::new(format!("take {} has {}-row images; the network reads {}", bad.sequence_id, bad.input.len() / bad.frames.max(1) / 3, architecture.height)));
     }
+    options.augment.validate()?;
+    let augment = !options.augment.is_off();
+    if augment && options.balance {
+        return Err(ModelError::new("class-balanced frames do not combine with augmentation (it changes which frames a take has); turn one off"));
+    }
+    let resampler = match augment {
+        true => Some(Resampler::new(architecture.height).ok_or_else(|| ModelError::new(format!("image height {} is not usable", architecture.height)))?),
+        false => None,
+    };
     let classes = architecture.classes;
     let mut net = Model::new(architecture, options.seed)?;
     let mut balance_rng = SplitMix64::new(options.seed ^ 0xBA1A_2CE5_u64);
@@ -432,7 +558,11 @@ pub fn train(
         let mut stats = LossStats::default();
         let balanced = options.balance.then(|| balanced_targets(train, classes, &mut balance_rng));
         for (step, chunk) in order.chunks(options.batch).enumerate() {
-            let batch: Vec<&Example> = chunk.iter().map(|&i| train[i]).collect();
+            let drawn: Vec<Example> = match &resampler {
+                Some(r) => chunk.par_iter().map(|&i| augmented(train[i], &options.augment, epoch, options.seed, r)).collect::<Result<_, _>>()?,
+                None => Vec::new(),
+            };
+            let batch: Vec<&Example> = if drawn.is_empty() { chunk.iter().map(|&i| train[i]).collect() } else { drawn.iter().collect() };
             let targets: Option<Vec<&[i32]>> = balanced.as_ref().map(|b| chunk.iter().map(|&i| b[i].as_slice()).collect());
             let dropout_seed = options.seed ^ ((epoch as u64) << 32) ^ step as u64;
             let dropout = (dropout > 0.0).then_some((dropout_seed, dropout));
@@ -457,6 +587,17 @@ pub fn train(
     Ok((net, reports))
 }
 
+/// `example` as training sees it in `epoch`: a fresh draw of `augment` from its source (seeded by
+/// seed, epoch and take), or itself where it has no source.
+fn augmented(example: &Example, augment: &Augmentation, epoch: usize, seed: u64, resampler: &Resampler) -> Result<Example, ModelError> {
+    let Some(source) = &example.source else { return Ok(example.clone()) };
+    let epoch_seed = seed ^ 0xA06_3E27 ^ ((epoch as u64) << 40);
+    let draw = Draw::from(augment, &mut take_rng(epoch_seed, &example.sequence_id));
+    let base = TimeBase::with_step(example.time.native_frames, example.time.step).map_err(ModelError::new)?;
+    Example::from_source(&example.sequence_id, source, &base, draw, resampler, epoch_seed ^ 1)
+        .map_err(|e| ModelError::new(format!("augmenting take {}: {e}", example.sequence_id)))
+}
+
 /// A short summary of a set of examples for the model card.
 pub fn describe(examples: &[&Example]) -> BTreeMap<&'static str, serde_json::Value> {
     let frames: usize = examples.iter().map(|e| e.frames).sum();
@@ -477,6 +618,8 @@ pub fn model_card(net: &Model, map: &LabelMap, image: &ImageSettings, training: 
         image_frame: image.frame.clone(),
         image_scaling: image.scaling.clone(),
         dataset_ranges: image.dataset_ranges,
+        frame_rate: image.frame_rate,
+        temperature: None,
         training,
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
     }

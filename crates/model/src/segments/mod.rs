@@ -6,21 +6,31 @@
 //! hard-linked into the new snapshot); a rerun of the same model segments only the takes it has
 //! not segmented yet or whose file changed since (`sequences.content_hash`), or, with `force`,
 //! every take — replacing its rows for the takes it segments again, so reruns never duplicate.
+//!
+//! A model with a frame rate ([`crate::model::ModelCard::frame_rate`]) sees every take on that
+//! time base: a take at another rate gets its input made from its canonical positions,
+//! resampled, and its probabilities mapped back onto its own frames, so both tables stay in the
+//! take's frames and tile it exactly.
 
+pub mod decode;
 pub mod table;
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::time::Instant;
 
 use indicatif::ProgressBar;
 use rayon::prelude::*;
 use serde::Serialize;
 
+use crate::features::{Resampler, TimeBase};
+use decode::{Decoder, Grammar};
 use crate::lake::{read, Lake, LakeError};
+use crate::model::input::{image_on, time_base, Draw};
 use crate::model::runtime::SegmentModel;
+use crate::model::train::scaling_of;
 use crate::model::ModelError;
 
-/// One run of frames with the same most probable class.
+/// One segment: a run of frames given one class (by arg-max or by [`decode::Grammar`]).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct PredictedSegment {
     /// Class index in the model's label order.
@@ -45,7 +55,12 @@ pub fn argmax_per_frame(probabilities: &[f32], classes: usize) -> Vec<usize> {
 
 /// Segments from frame-major probabilities: maximal runs of the arg-max; they tile the take.
 pub fn segments_from_probabilities(probabilities: &[f32], classes: usize) -> Vec<PredictedSegment> {
-    let best = argmax_per_frame(probabilities, classes);
+    segments_of_path(probabilities, classes, &argmax_per_frame(probabilities, classes))
+}
+
+/// Segments of the class path `best` (one class per frame, e.g. from [`decode::Grammar::decode`]),
+/// with each segment's mean and lowest probability of its class; they tile the take.
+pub fn segments_of_path(probabilities: &[f32], classes: usize, best: &[usize]) -> Vec<PredictedSegment> {
     let mut out: Vec<PredictedSegment> = Vec::new();
     let mut sum = 0.0f64;
     for (f, &c) in best.iter().enumerate() {
@@ -95,7 +110,7 @@ pub enum SegmentError {
 
 /// The settings of the segment stage: `[segment]` of a pipeline file, and the same flags of
 /// `motionlake segment`.
-#[derive(Debug, Clone, PartialEq, Eq, serde::Deserialize, clap::Args)]
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, clap::Args)]
 #[serde(deny_unknown_fields)]
 pub struct SegmentConfig {
     /// The model (an ONNX file written by `motionlake train`).
@@ -106,12 +121,33 @@ pub struct SegmentConfig {
     #[arg(long)]
     #[serde(default)]
     pub force: bool,
+
+    /// How per-frame probabilities become segments: viterbi (minimum durations and the step
+    /// grammar: steps alternate, a begin step follows none, an end step precedes it) or argmax
+    /// (maximal runs of each frame's most probable class). frame_predictions keep the raw
+    /// probabilities either way [default: viterbi].
+    #[arg(long, value_enum, value_name = "DECODER")]
+    #[serde(default)]
+    pub decode: Option<Decoder>,
+
+    /// Viterbi's minimum duration of every primitive, in seconds [default: 0.1].
+    #[arg(long, value_name = "SECONDS")]
+    #[serde(default)]
+    pub min_duration: Option<f64>,
 }
 
 impl SegmentConfig {
+    /// The run's options: `force`, the decoder and its minimum duration, defaults filled in.
+    pub fn options(&self) -> SegmentOptions {
+        SegmentOptions { force: self.force, decoder: self.decode.unwrap_or(decode::DEFAULT_DECODER), min_seconds: self.min_duration, ..SegmentOptions::default() }
+    }
+
     /// Checks that the model file exists (loading it needs ONNX Runtime, which
-    /// [`SegmentModel::load`] does before any work).
+    /// [`SegmentModel::load`] does before any work), and the minimum duration.
     pub fn validate(&self) -> Result<(), crate::config::ConfigError> {
+        if let Some(d) = self.min_duration.filter(|d| !(d.is_finite() && (0.0..=2.0).contains(d))) {
+            return Err(crate::config::ConfigError::new("segment", "min_duration", format!("must be 0 to 2 seconds, not {d}")));
+        }
         if self.model.is_file() {
             Ok(())
         } else {
@@ -129,6 +165,11 @@ pub struct SegmentOptions {
     pub only: Option<HashSet<String>>,
     /// The run id (a fresh one when `None`).
     pub run_id: Option<String>,
+    /// How probabilities become segments.
+    pub decoder: Decoder,
+    /// [`Decoder::Viterbi`]'s minimum duration in seconds ([`decode::DEFAULT_MIN_SECONDS`] when
+    /// `None`).
+    pub min_seconds: Option<f64>,
 }
 
 /// A take the run could not segment.
@@ -163,6 +204,13 @@ pub struct SegmentSummary {
     pub replaced_segments: usize,
     /// Segments per class over this run's takes.
     pub per_class: BTreeMap<String, usize>,
+    /// The frame rate the model works at (`None`: a model from before the time base, run on
+    /// every take at the take's own rate).
+    pub frame_rate: Option<f64>,
+    /// Takes of this run resampled to `frame_rate` (their results mapped back to their frames).
+    pub resampled: usize,
+    /// How the segments were decoded from the probabilities.
+    pub decoder: Decoder,
     /// Inference time, seconds (wall).
     pub inference_seconds: f64,
     /// Whole run, seconds.
@@ -227,11 +275,16 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
         skipped: Vec::new(),
         replaced_segments: 0,
         per_class: BTreeMap::new(),
+        frame_rate: model.card().frame_rate,
+        resampled: 0,
+        decoder: options.decoder,
         inference_seconds: 0.0,
         seconds: 0.0,
     };
     // (sequence_id, fps, frames, content hash)
     let mut todo: Vec<(String, f64, usize, String)> = Vec::new();
+    // Takes off the model's rate: their input is made from their positions on its time base.
+    let mut resample: HashMap<String, TimeBase> = HashMap::new();
     for s in &sequences {
         if options.only.as_ref().is_some_and(|o| !o.contains(&s.sequence_id)) {
             continue;
@@ -249,8 +302,20 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
             summary.skipped.push(SkippedTake { sequence_id: s.sequence_id.clone(), reason });
             continue;
         }
+        match time_base(s.frame_count, s.fps, model.card().frame_rate) {
+            Ok(t) if t.is_identity() => {}
+            Ok(t) => {
+                resample.insert(s.sequence_id.clone(), t);
+            }
+            Err(e) => {
+                summary.skipped.push(SkippedTake { sequence_id: s.sequence_id.clone(), reason: e.to_string() });
+                continue;
+            }
+        }
         todo.push((s.sequence_id.clone(), s.fps, s.frame_count, s.content_hash.clone()));
     }
+    summary.resampled = resample.len();
+    let resampler = Resampler::new(model.card().architecture.height).ok_or_else(|| ModelError::new("the model's image height is not usable"))?;
     if todo.is_empty() {
         summary.seconds = started.elapsed().as_secs_f64();
         return Ok(summary);
@@ -262,6 +327,8 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
     summary.replaced_segments = writer.replaced_segments;
     let labels = model.card().labels.clone();
     let classes = labels.len();
+    let (decoder, min_seconds) = (options.decoder, options.min_seconds.unwrap_or(decode::DEFAULT_MIN_SECONDS));
+    let temperature = model.card().temperature;
     let mut group: Vec<&(String, f64, usize, String)> = Vec::new();
     let mut group_frames = 0;
     let mut groups: Vec<Vec<&(String, f64, usize, String)>> = Vec::new();
@@ -275,8 +342,10 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
     }
     groups.push(group);
     for group in groups {
-        let wanted: HashSet<String> = group.iter().map(|t| t.0.clone()).collect();
+        let wanted: HashSet<String> = group.iter().filter(|t| !resample.contains_key(&t.0)).map(|t| t.0.clone()).collect();
         let images = read::motion_images(lake, Some(&wanted))?;
+        let moved: HashSet<String> = group.iter().filter(|t| resample.contains_key(&t.0)).map(|t| t.0.clone()).collect();
+        let positions = if moved.is_empty() { HashMap::new() } else { read::canonical_positions_of(lake, Some(&moved))? };
         let t0 = Instant::now();
         // The pool infers while this thread's helper writes finished takes, in order: encoding a
         // take's rows overlaps the next takes' inference instead of following all of it (on short
@@ -294,14 +363,25 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
                         let (id, fps, _, hash) = group[next];
                         next += 1;
                         let probabilities = match result {
-                            Ok(p) => p,
+                            Ok(mut p) => {
+                                if let Some(t) = temperature {
+                                    crate::model::calibrate::apply(&mut p, classes, t);
+                                }
+                                p
+                            }
                             Err(e) => {
                                 totals.skipped.push(SkippedTake { sequence_id: id.clone(), reason: e.to_string() });
                                 continue;
                             }
                         };
                         let frames = probabilities.len() / classes.max(1);
-                        let segments = segments_from_probabilities(&probabilities, classes);
+                        let segments = match decoder {
+                            Decoder::Argmax => segments_from_probabilities(&probabilities, classes),
+                            Decoder::Viterbi => {
+                                let path = Grammar::steps(labels, min_seconds, *fps).decode(&probabilities);
+                                segments_of_path(&probabilities, classes, &path)
+                            }
+                        };
                         for s in &segments {
                             *totals.per_class.entry(labels[s.class].clone()).or_default() += 1;
                         }
@@ -320,9 +400,16 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
                 if failed.load(std::sync::atomic::Ordering::Relaxed) {
                     return; // the writer stopped; the run fails with its error
                 }
-                let r = match images.get(&t.0) {
-                    Some(image) => model.predict(image),
-                    None => Err(ModelError::new("the take has no rows in motion_images")),
+                let r = match (images.get(&t.0), resample.get(&t.0), positions.get(&t.0), infos.get(&t.0)) {
+                    (Some(image), ..) => model.predict(image),
+                    (None, Some(time), Some(p), Some(info)) => {
+                        // Noise is off, so the generator is never read.
+                        let mut rng = motionlake_random::SplitMix64::new(0);
+                        image_on(p, &scaling_of(info), time, Draw::NONE, &mut rng, &resampler)
+                            .and_then(|image| model.predict(&image))
+                            .map(|probabilities| time.to_native(&probabilities, classes))
+                    }
+                    _ => Err(ModelError::new("the take has no rows in motion_images")),
                 };
                 progress.inc(t.2 as u64);
                 // Fails only once the helper has returned with an error, which the join reports.
