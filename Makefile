@@ -82,8 +82,8 @@ SAMPLE_MODEL := sample_data/models/dtfcn-sample.onnx
 
 run: setup build
 	$(ORT_ENV) $(BIN) run pipelines/sample.toml
-	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 --labels auto:contact-v1 --labels 'segments:*' -o out/16_27.png
-	$(BIN) eval --lake $(LAKE) --reference auto:contact-v1 --candidate-table segments --candidate '*' --confusion out/confusion.png | head -n 8
+	$(BIN) render --lake $(LAKE) --sequence 16_27 --px-per-frame 2 --labels auto:contact-v2 --labels 'segments:*' -o out/16_27.png
+	$(BIN) eval --lake $(LAKE) --reference auto:contact-v2 --candidate-table segments --candidate '*' --confusion out/confusion.png | head -n 8
 	$(BIN) view --lake $(LAKE) --sequence 16_27 --sequence 131_03 --sequence walk_and_turn_left --sequence 'RobotExpressive.glb Walking' -o out/view.html
 	@echo
 	@echo "The lake is in $(LAKE)/: sequences, skeletons, frames, motion_images, joint_maps, labels,"

@@ -19,7 +19,7 @@ use motionlake::labels::contact::{self, ContactParams};
 use motionlake::lake::{read, Lake};
 
 /// The auto-labels of every take (CMU, games105 and glTF samples), in a stable order.
-const LABELS: &str = "SELECT * FROM labels WHERE source = 'auto:contact-v1' ORDER BY sequence_id, start_frame";
+const LABELS: &str = "SELECT * FROM labels WHERE source = 'auto:contact-v2' ORDER BY sequence_id, start_frame";
 
 /// A lake of sample_data/ with auto-labels, built once for every test of this file (which only
 /// read it). It lives under the target's tmp folder and is rebuilt by the next run.
@@ -237,7 +237,7 @@ fn the_index_lists_every_file_and_bad_queries_and_missing_sources_are_clear() {
     let out = tmp.path().join("steps");
 
     // The index lists exactly the files written, each once, with the rows' values.
-    let query = "SELECT *, end_frame - start_frame AS n FROM labels WHERE source = 'auto:contact-v1' AND primitive LIKE '%step' ORDER BY n DESC, sequence_id, start_frame LIMIT 12";
+    let query = "SELECT *, end_frame - start_frame AS n FROM labels WHERE source = 'auto:contact-v2' AND primitive LIKE '%step' ORDER BY n DESC, sequence_id, start_frame LIMIT 12";
     let text = ok(clips(lake_dir, &out, query, &["--json"]));
     let summary: serde_json::Value = serde_json::from_str(&text).unwrap();
     let index = read_index(&out);
@@ -254,14 +254,14 @@ fn the_index_lists_every_file_and_bad_queries_and_missing_sources_are_clear() {
         assert_eq!(end - start, frames);
         assert!(frames <= previous, "not in the query's order");
         previous = frames;
-        assert!(r["primitive"].ends_with("step") && r["source"] == "auto:contact-v1", "{r:?}");
+        assert!(r["primitive"].ends_with("step") && r["source"] == "auto:contact-v2", "{r:?}");
         let info = &infos[&r["sequence_id"]];
         assert_eq!(r["source_path"], info.source_path);
         assert!(r["file"].ends_with(&format!("_{}_{start}-{end}.bvh", r["primitive"])), "{r:?}");
         assert!(r["file"].chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c)), "{r:?}");
     }
     // A second run replaces the output whole: no file of the first is left.
-    ok(clips(lake_dir, &out, "SELECT * FROM labels WHERE source = 'auto:contact-v1' LIMIT 2", &[]));
+    ok(clips(lake_dir, &out, "SELECT * FROM labels WHERE source = 'auto:contact-v2' LIMIT 2", &[]));
     assert_eq!(read_index(&out).len(), 2);
     assert_eq!(clip_files(&out).len(), 2);
     assert!(fs::read_dir(tmp.path()).unwrap().flatten().all(|e| !e.file_name().to_string_lossy().contains(".staging-")));

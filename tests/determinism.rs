@@ -19,7 +19,7 @@ fn build(dir: &Path, jobs: usize) -> Lake {
     let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs).build().unwrap();
     pool.install(|| {
         contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
-        exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap(), &dir.join("graph"), &ProgressBar::hidden()).unwrap();
+        exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v2")).unwrap(), &dir.join("graph"), &ProgressBar::hidden()).unwrap();
     });
     lake
 }

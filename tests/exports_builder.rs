@@ -24,7 +24,7 @@ fn labelled(roots: &[PathBuf], dir: &Path) -> Lake {
 
 /// Exports the auto-labels for every skeleton that has clips; returns (skeleton, summary, out).
 fn export_every_skeleton(lake: &Lake, out: &Path) -> Vec<(String, ExportSummary, PathBuf)> {
-    let options = ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap();
+    let options = ExportOptions::new(SourceRef::labels("auto:contact-v2")).unwrap();
     let first = exports::export(lake, &options, &out.join("0"), &ProgressBar::hidden()).unwrap();
     let mut all = vec![(first.skeleton.clone(), first.clone(), out.join("0"))];
     for (k, (skeleton, _, _)) in first.other_skeletons.iter().enumerate() {
@@ -152,7 +152,7 @@ fn the_validator_catches_each_rule_broken_on_its_own() {
     let tmp = tempfile::tempdir().unwrap();
     let sample = common::sample_data();
     let lake = labelled(&[sample.join("cmu")], &tmp.path().join("lake"));
-    let options = ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap();
+    let options = ExportOptions::new(SourceRef::labels("auto:contact-v2")).unwrap();
     let out = tmp.path().join("out");
     let summary = exports::export(&lake, &options, &out, &ProgressBar::hidden()).unwrap();
     let valid = summary.stage_a.iter().find(|f| f.sections == 2 && f.clips >= 3).unwrap_or_else(|| panic!("no sectioned folder: {:?}", summary.stage_a));

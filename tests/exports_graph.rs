@@ -169,7 +169,7 @@ fn sample_takes_export_clips_that_reindex_to_the_source_positions_and_a_valid_pa
     let tmp = tempfile::tempdir().unwrap();
     let lake = labelled_lake(&tmp.path().join("lake"));
     let out = tmp.path().join("out");
-    let options = ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap();
+    let options = ExportOptions::new(SourceRef::labels("auto:contact-v2")).unwrap();
     let summary = exports::export(&lake, &options, &out, &ProgressBar::hidden()).unwrap();
     // Every take exported; the only problem rows are Stage-A clips set aside for DFKI's builder.
     assert!(summary.problems.iter().all(|p| p.stage == exports::STAGE_A), "{:?}", summary.problems);
@@ -329,7 +329,7 @@ fn the_validator_catches_every_loader_rule() {
     let tmp = tempfile::tempdir().unwrap();
     let lake = labelled_lake(&tmp.path().join("lake"));
     let out = tmp.path().join("out");
-    exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap(), &out, &ProgressBar::hidden()).unwrap();
+    exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v2")).unwrap(), &out, &ProgressBar::hidden()).unwrap();
     let good = out.join("motion_graph");
     let walk = "elementary_action_models/elementary_action_walk";
     let broken = |name: &str, edit: &dyn Fn(&Path)| -> Vec<String> {
@@ -414,7 +414,7 @@ fn a_missing_source_file_is_a_problem_row_not_a_failure() {
     let lake = Lake::open(&lake_dir).unwrap();
     contact::label_lake(&lake, &ContactParams::default(), None).unwrap();
     fs::write(src.join("16_34.bvh"), "changed").unwrap();
-    let summary = exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v1")).unwrap(), &tmp.path().join("out"), &ProgressBar::hidden()).unwrap();
+    let summary = exports::export(&lake, &ExportOptions::new(SourceRef::labels("auto:contact-v2")).unwrap(), &tmp.path().join("out"), &ProgressBar::hidden()).unwrap();
     // Beside Stage-A clips kept out for DFKI's builder, one problem: the file.
     let read: Vec<_> = summary.problems.iter().filter(|p| p.stage != exports::STAGE_A).collect();
     assert_eq!(summary.failures(), 1);

@@ -1,4 +1,4 @@
-//! Contact-based auto-labels (`auto:contact-v1`) on the shared corpus: step counts, alternation,
+//! Contact-based auto-labels (`auto:contact-v2`, and what it changes from contact-v1) on the shared corpus: step counts, alternation,
 //! begin/end placement, turns and standing, checked against what the takes show.
 //!
 //! The expected numbers come from inspecting the contact runs and pictures of
@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 
 use indicatif::ProgressBar;
 use motionlake::index::{self, IndexOptions};
-use motionlake::labels::contact::{self, AutoLabels, ContactParams, StepKind};
+use motionlake::labels::contact::{self, AutoLabels, ContactParams, StepKind, CONTACT_V1};
 use motionlake::labels::table::{self, SourceRef};
 use motionlake::labels::vocab::{LabelMap, PRIMITIVES, TURN};
 use motionlake::labels::{check_segments, plot};
@@ -318,6 +318,52 @@ fn bandai_walks_and_runs_alternate_at_their_cadence() {
     let back = c.takes.iter().find(|(i, _)| i.source_path.ends_with("dataset-1_walk-back_angry_001.bvh")).unwrap();
     // Strong torso swing (±40° per step) is gait, not turning.
     assert_eq!((back.1.steps.len(), count(&back.1, TURN)), (17, 0));
+}
+
+/// contact-v2 changes nothing where contact-v1 was right (every walk and run, every CMU and
+/// GAMES-105 take) and adds the small steps of Bandai's gesture takes, keeping every
+/// contact-v1 landing.
+#[test]
+fn contact_v2_keeps_contact_v1_on_walks_and_runs_and_adds_the_small_steps() {
+    let Some(c) = corpus() else { return };
+    let Some(data) = common::corpus("bandai1/data") else { return };
+    let content = bandai_content(&data);
+    let (v1, skipped) = contact::label_takes(&c.lake, &CONTACT_V1, None).unwrap();
+    assert!(skipped.is_empty() && v1.len() == c.takes.len());
+    let landings = |l: &AutoLabels| [l.analysis.landings(0), l.analysis.landings(1)];
+    let (mut identical, mut changed, mut added) = (0, Vec::new(), 0);
+    for ((info, new), (_, old)) in c.takes.iter().zip(&v1) {
+        let stem = Path::new(&info.source_path).file_stem().unwrap().to_string_lossy().into_owned();
+        let gesture = content.get(&stem).is_some_and(|k| !(k.starts_with("walk") || k == "run" || k == "dash"));
+        if new.segments == old.segments && landings(new) == landings(old) {
+            identical += 1;
+            continue;
+        }
+        assert!(gesture, "{stem}: only gesture takes may change: {:?} -> {:?}", names(old), names(new));
+        changed.push(stem.clone());
+        let (lo, ln) = (landings(old), landings(new));
+        for side in 0..2 {
+            for &f in &lo[side] {
+                assert!(ln[side].iter().any(|&g| g.abs_diff(f) <= 2), "{stem}: contact-v1's landing at {f} is lost: {ln:?}");
+            }
+            added += ln[side].len().saturating_sub(lo[side].len());
+            // What contact-v2 adds are swings: the foot moved faster than it does standing.
+            for r in contact::runs(&new.analysis.contact[side]).iter().filter(|r| !r.on && r.start > 0 && r.end < new.analysis.frames()) {
+                if !lo[side].iter().any(|&f| f.abs_diff(r.end) <= 2) {
+                    let peak = new.analysis.foot_speed[side][r.start..r.end].iter().copied().fold(0.0, f32::max);
+                    assert!(peak > 0.3, "{stem}: a new swing {}..{} peaks at {peak:.2} L/s", r.start, r.end);
+                    assert!(new.analysis.thresholds[side].adapted, "{stem}: a new swing of a foot with contact-v1's thresholds");
+                }
+            }
+        }
+    }
+    // Measured: 175 of 186 takes identical; 11 gesture takes changed, with 19 new landings.
+    assert!(identical >= 170, "{identical} identical, changed: {changed:?}");
+    assert!((8..=16).contains(&changed.len()), "{changed:?}");
+    assert!((12..=30).contains(&added), "{added} landings added in {changed:?}");
+    for stem in ["dataset-1_guide_old_001", "dataset-1_byebye_childish_001", "dataset-1_punch_normal_002"] {
+        assert!(changed.iter().any(|c| c == stem), "{stem} has steps contact-v1 misses: {changed:?}");
+    }
 }
 
 #[test]

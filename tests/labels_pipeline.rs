@@ -257,17 +257,17 @@ fn eval_cli_prints_markdown_json_and_a_confusion_png() {
     let imported = bin().args(["labels", "import"]).arg(fixture("walks.csv")).arg("--lake").arg(&root).output().unwrap();
     assert!(imported.status.success());
     let list = run(&["labels", "list"]);
-    assert!(list.contains("auto:contact-v1") && list.contains("import:walks.csv"), "{list}");
+    assert!(list.contains("auto:contact-v2") && list.contains("import:walks.csv"), "{list}");
 
     let png = tmp.path().join("confusion.png");
-    let md = run(&["eval", "--reference", "import:walks.csv", "--candidate", "auto:contact-v1", "--label-map", "walk-7", "--confusion", png.to_str().unwrap()]);
+    let md = run(&["eval", "--reference", "import:walks.csv", "--candidate", "auto:contact-v2", "--label-map", "walk-7", "--confusion", png.to_str().unwrap()]);
     assert!(md.contains("| all classes |") && md.contains("| without none |") && md.contains("| end_right_step |"), "{md}");
     assert!(md.contains("2 takes compared"), "{md}");
     let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&png).unwrap()));
     let info = decoder.read_info().unwrap().info().clone();
     assert!(info.width > 300 && info.height > 300, "{}x{}", info.width, info.height);
 
-    let json = run(&["eval", "--reference", "import:walks.csv", "--candidate", "auto:contact-v1", "--label-map", "walk-7", "--json"]);
+    let json = run(&["eval", "--reference", "import:walks.csv", "--candidate", "auto:contact-v2", "--label-map", "walk-7", "--json"]);
     let v: serde_json::Value = serde_json::from_str(&json).unwrap();
     let m = &v["metrics"];
     // The hand annotation puts boundaries within a few frames of the detected landings (16_27's
@@ -280,27 +280,27 @@ fn eval_cli_prints_markdown_json_and_a_confusion_png() {
     assert_eq!(v["only_in_reference"].as_array().unwrap().len(), 0);
     assert_eq!(v["only_in_candidate"].as_array().unwrap().len(), 10);
     // Walk 3 folds the end step into right_step: still a perfect segment match.
-    let json3 = run(&["eval", "--reference", "import:walks.csv", "--candidate", "auto:contact-v1", "--label-map", "walk-3", "--json"]);
+    let json3 = run(&["eval", "--reference", "import:walks.csv", "--candidate", "auto:contact-v2", "--label-map", "walk-3", "--json"]);
     let v3: serde_json::Value = serde_json::from_str(&json3).unwrap();
     assert_eq!(v3["metrics"]["classes"], serde_json::json!(["none", "right_step", "left_step"]));
 
     // Noise from the CLI, reproducible.
-    run(&["labels", "corrupt", "--from", "auto:contact-v1", "--to", "noise:r10", "--random", "10", "--seed", "3"]);
+    run(&["labels", "corrupt", "--from", "auto:contact-v2", "--to", "noise:r10", "--random", "10", "--seed", "3"]);
     let a = table::read_source(&lake, &SourceRef::labels("noise:r10")).unwrap();
-    run(&["labels", "corrupt", "--from", "auto:contact-v1", "--to", "noise:r10", "--random", "10", "--seed", "3"]);
+    run(&["labels", "corrupt", "--from", "auto:contact-v2", "--to", "noise:r10", "--random", "10", "--seed", "3"]);
     assert_eq!(a, table::read_source(&lake, &SourceRef::labels("noise:r10")).unwrap());
-    let out = bin().args(["labels", "corrupt", "--from", "auto:contact-v1", "--to", "x", "--seed", "3"]).arg("--lake").arg(&root).output().unwrap();
+    let out = bin().args(["labels", "corrupt", "--from", "auto:contact-v2", "--to", "x", "--seed", "3"]).arg("--lake").arg(&root).output().unwrap();
     assert_eq!(out.status.code(), Some(2), "a corruption kind is required");
 
     // An unknown source names the ones there are.
-    let out = bin().args(["eval", "--reference", "import:nope.csv", "--candidate", "auto:contact-v1"]).arg("--lake").arg(&root).output().unwrap();
+    let out = bin().args(["eval", "--reference", "import:nope.csv", "--candidate", "auto:contact-v2"]).arg("--lake").arg(&root).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.contains("no label source matching 'import:nope.csv'") && stderr.contains("import:walks.csv"), "{stderr}");
 
     // A unique prefix names a source; an ambiguous one is refused with the list.
     let prefix = table::read_source(&lake, &SourceRef::labels("noise:r1")).unwrap();
     assert_eq!(prefix, a);
-    let out = bin().args(["eval", "--reference", "*", "--candidate", "auto:contact-v1"]).arg("--lake").arg(&root).output().unwrap();
+    let out = bin().args(["eval", "--reference", "*", "--candidate", "auto:contact-v2"]).arg("--lake").arg(&root).output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.contains("more than one label source matching '*'"), "{stderr}");
 

@@ -38,7 +38,7 @@ fn a_pipeline_runs_index_labels_segment_and_graph() {
     let run = bin().arg("run").arg(&pipeline).args(["--quiet", "--ort-lib"]).arg(&ort).output().unwrap();
     assert_eq!(run.status.code(), Some(0), "{}", String::from_utf8_lossy(&run.stderr));
     let text = String::from_utf8_lossy(&run.stdout);
-    assert!(text.contains("indexed 6 files") && text.contains("labels auto:contact-v1") && text.contains("graph of segments:"), "{text}");
+    assert!(text.contains("indexed 6 files") && text.contains("labels auto:contact-v2") && text.contains("graph of segments:"), "{text}");
     let lake = Lake::open(&lake).unwrap();
     for table in ["sequences", "labels", "segments", "graph_nodes", "graph_edges", "graph_clips"] {
         assert!(common::rows(&lake.read_table(table).unwrap()) > 0, "{table} is empty");
@@ -152,7 +152,7 @@ fn a_pipeline_runs_from_the_library_without_the_command_line() {
     let tmp = tempfile::tempdir().unwrap();
     let (lake, out) = (tmp.path().join("lake"), tmp.path().join("graph"));
     let text = format!(
-        "lake = \"{}\"\n[index]\nroots = [\"{}\"]\n[labels]\n[graph]\noutput = \"{}\"\nsource = \"auto:contact-v1\"\nclips = false\n",
+        "lake = \"{}\"\n[index]\nroots = [\"{}\"]\n[labels]\n[graph]\noutput = \"{}\"\nsource = \"auto:contact-v2\"\nclips = false\n",
         toml_path(&lake),
         toml_path(&common::sample_data().join("cmu")),
         toml_path(&out)
@@ -172,7 +172,7 @@ fn a_pipeline_runs_from_the_library_without_the_command_line() {
     assert_eq!(common::strings(&runs, "pipeline"), [Some("inline".to_string())]);
 
     // A failing stage is an error value naming the stage, and the run is still recorded.
-    let bad = Pipeline::from_toml(&text.replace("auto:contact-v1", "import:nothing"), "inline").unwrap().prepare().unwrap();
+    let bad = Pipeline::from_toml(&text.replace("auto:contact-v2", "import:nothing"), "inline").unwrap().prepare().unwrap();
     let failed = pipeline::run(&bad, &RunSettings::default(), &mut pipeline::Silent);
     let message = failed.error.map(|e| e.to_string()).unwrap_or_default();
     assert!(message.starts_with("graph: ") && message.contains("import:nothing"), "{message}");

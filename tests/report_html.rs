@@ -83,7 +83,7 @@ fn what_cannot_be_read_is_said_so_never_shown_as_missing() {
     let html = fs::read_to_string(&path).unwrap();
     assert!(html.contains("gone/graph.svg could not be read: "), "an unreadable graph picture says so");
     assert!(!html.contains("did not run"), "and is not reported as a graph stage that did not run");
-    assert!(html.contains("strips: auto:contact-v1"), "the auto-labels are pictured");
+    assert!(html.contains("strips: auto:contact-v2"), "the auto-labels are pictured");
 
     // A labels table that cannot be read fails the report with the reason, instead of a page
     // that shows the takes without their labels.

@@ -45,7 +45,7 @@ use motionlake::lake::Lake;
 ///       --query "SELECT * FROM segments WHERE primitive = 'left_step' ORDER BY confidence DESC LIMIT 20"
 ///
 ///   motionlake clips --lake out/lake --format glb -o out/turns \
-///       --query "SELECT * FROM labels WHERE source = 'auto:contact-v1' AND primitive LIKE 'turn%'"
+///       --query "SELECT * FROM labels WHERE source = 'auto:contact-v2' AND primitive LIKE 'turn%'"
 ///
 ///   motionlake clips --lake out/lake -o out/all-steps --max-clips 5000 \
 ///       --query "SELECT * FROM segments WHERE primitive LIKE '%step' AND end_frame - start_frame >= 20"

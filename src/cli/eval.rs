@@ -34,10 +34,10 @@ use motionlake::lake::Lake;
 ///
 /// Examples:
 ///
-///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v1 \
+///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v2 \
 ///       --label-map walk-3
 ///
-///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v1 \
+///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v2 \
 ///       --label-map walk-7 --confusion walk7.png --json
 ///
 ///   motionlake eval --lake lake --reference import:gt.csv --candidate segments:3c3b23a7
@@ -53,7 +53,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "SOURCE")]
     pub reference: String,
 
-    /// The source being scored (e.g. auto:contact-v1, or segments:<model id>).
+    /// The source being scored (e.g. auto:contact-v2, or segments:<model id>).
     #[arg(long, value_name = "SOURCE")]
     pub candidate: String,
 

@@ -44,7 +44,7 @@ use motionlake::lake::Lake;
 ///
 ///   motionlake graph --lake lake -o out/graph
 ///
-///   motionlake graph --lake lake --source auto:contact-v1 --min-frames 8 -o out/graph
+///   motionlake graph --lake lake --source auto:contact-v2 --min-frames 8 -o out/graph
 ///
 ///   motionlake graph --lake lake --source segments:eb95 --min-confidence 0.6 -o out/graph
 #[derive(Debug, Args)]

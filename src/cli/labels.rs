@@ -23,7 +23,7 @@ use super::EXIT_BAD_INPUT;
 /// source, primitive, start_frame, end_frame, ...; frames 0-based, end exclusive). A command
 /// replaces only the rows of the source it writes, in one atomic step.
 ///
-/// Sources are named 'import:<file name>' (labels import), 'auto:contact-v1' (labels auto), or
+/// Sources are named 'import:<file name>' (labels import), 'auto:contact-v2' (labels auto), or
 /// what you give to labels corrupt --to.
 ///
 /// Examples:
@@ -32,9 +32,9 @@ use super::EXIT_BAD_INPUT;
 ///
 ///   motionlake labels auto --lake lake
 ///
-///   motionlake labels corrupt --lake lake --from auto:contact-v1 --to noise:r20 --random 20 --seed 1
+///   motionlake labels corrupt --lake lake --from auto:contact-v2 --to noise:r20 --random 20 --seed 1
 ///
-///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v1
+///   motionlake eval --lake lake --reference import:walks.csv --candidate auto:contact-v2
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct LabelsArgs {
@@ -113,11 +113,14 @@ pub struct ImportArgs {
     pub json: bool,
 }
 
-/// Label locomotion from foot contacts: the kinematic baseline (source 'auto:contact-v1')
+/// Label locomotion from foot contacts: the kinematic baseline (source 'auto:contact-v2')
 ///
 /// Per take: the up axis and floor are estimated; a foot is in contact when its ankle or toe is
 /// near the floor and nearly still (thresholds relative to leg length and seconds, with
-/// hysteresis and minimum durations). A step of foot X runs from the previous landing to X's
+/// hysteresis and minimum durations). A foot that swings slowly (shuffles, low or slow steps) is
+/// judged by speed thresholds lowered to its own swing speed, and its swings must carry the ankle
+/// a twentieth of a leg length; ordinary walking and running keep the fixed thresholds of
+/// contact-v1. A step of foot X runs from the previous landing to X's
 /// landing ('left_step' = the left foot swings); the first step after standing is a begin step
 /// (from X's lift-off), the last before standing an end step; a step that turns the body 45° or
 /// more while the root moves less than half a leg length is 'turn'; standing (both feet down, root
@@ -131,6 +134,9 @@ pub struct ImportArgs {
 ///   motionlake labels auto --lake lake
 ///
 ///   motionlake labels auto --lake lake --sequence 2f6c0e54d1a3b7c9 --dry-run
+///
+///   # contact-v1 (fixed thresholds), to reproduce labels and figures made with it
+///   motionlake labels auto --lake lake --adapt-speed 0 --min-excursion 0 --to auto:contact-v1
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct AutoArgs {
@@ -489,6 +495,16 @@ fn run_explain(args: ExplainArgs) -> anyhow::Result<ExitCode> {
     for (s, side) in SIDES.iter().enumerate() {
         let runs: Vec<String> = contact::runs(&a.contact[s]).iter().map(|r| format!("{}{}..{}", if r.on { "down " } else { "up " }, r.start, r.end)).collect();
         println!("  {side:<5} {}", runs.join(", "));
+        let t = &a.thresholds[s];
+        println!(
+            "        swing {:.2} L/s: contact below {:.3}/{:.3} L and {:.2}/{:.2} L/s (on/off{})",
+            t.swing_speed,
+            t.height_on,
+            t.height_off,
+            t.speed_on,
+            t.speed_off,
+            if t.adapted { ", speeds lowered for a slow foot" } else { "" }
+        );
     }
     let standing: Vec<String> = contact::runs(&a.standing).iter().filter(|r| r.on).map(|r| format!("{}..{}", r.start, r.end)).collect();
     println!("  standing {}", if standing.is_empty() { "never".to_string() } else { standing.join(", ") });

@@ -25,9 +25,9 @@ use motionlake::lake::{read, Lake};
 ///
 ///   motionlake render --lake out/lake --sequence 16_27 -o walk.png
 ///
-///   motionlake render --lake out/lake --sequence 'RobotExpressive.glb Walking' --labels auto:contact-v1 -o robot.png
+///   motionlake render --lake out/lake --sequence 'RobotExpressive.glb Walking' --labels auto:contact-v2 -o robot.png
 ///
-///   motionlake render --lake out/lake --sequence 16_27 --labels auto:contact-v1 \
+///   motionlake render --lake out/lake --sequence 16_27 --labels auto:contact-v2 \
 ///       --labels segments:3c3b23a72a76925c -o predicted.png
 ///
 ///   motionlake render --lake out/lake --sequence 16_27 --labels import:gt.csv --label-map my-map.toml -o mine.png
@@ -46,7 +46,7 @@ pub struct RenderArgs {
     #[arg(short, long, value_name = "FILE")]
     pub output: PathBuf,
 
-    /// Label sources to draw as strips, in order (e.g. auto:contact-v1, import:gt.csv, or a
+    /// Label sources to draw as strips, in order (e.g. auto:contact-v2, import:gt.csv, or a
     /// model's predictions as segments:<model id>); repeatable.
     #[arg(long, value_name = "SOURCE")]
     pub labels: Vec<String>,

@@ -15,7 +15,7 @@ use motionlake::pipeline::{self, Observer, Pipeline, RunSettings, Stage, StageOu
 /// The stages run in this order; each is the subcommand of the same name and prints its summary:
 ///
 ///   [index]     crawl the roots and (re)write the lake (`motionlake index`)
-///   [labels]    foot-contact auto-labels, source auto:contact-v1 (`motionlake labels auto`)
+///   [labels]    foot-contact auto-labels, source auto:contact-v2 (`motionlake labels auto`)
 ///   [experiment] train and compare networks under label noise (`motionlake experiment`)
 ///   [segment]   segment every take with a trained model (`motionlake segment`)
 ///   [graph]     the motion graph and its exports (`motionlake graph`)

@@ -45,7 +45,7 @@ use motionlake::segments::{SegmentConfig, SegmentOptions, SegmentSummary};
 ///
 ///   motionlake segment --lake lake --model model.onnx --force --sequence 16_27
 ///
-///   motionlake eval --lake lake --reference auto:contact-v1 --candidate segments:<model id>
+///   motionlake eval --lake lake --reference auto:contact-v2 --candidate segments:<model id>
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct SegmentArgs {

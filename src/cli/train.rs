@@ -78,7 +78,7 @@ use serde_json::json;
 /// Examples:
 ///
 ///   motionlake labels auto --lake lake
-///   motionlake train --lake lake --labels auto:contact-v1 --label-map mixed-10 -o model.onnx
+///   motionlake train --lake lake --labels auto:contact-v2 --label-map mixed-10 -o model.onnx
 ///
 ///   motionlake train --config pipelines/train-sample.toml
 ///

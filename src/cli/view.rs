@@ -40,7 +40,7 @@ use motionlake::view::{self, ViewConfig, ViewInput, DEFAULT_MAX_FPS, DEFAULT_MAX
 ///
 ///   motionlake view --lake out/lake --sequence 16_27 -o walk.html
 ///
-///   motionlake view --lake out/lake --labels auto:contact-v1 --labels segments -o all.html
+///   motionlake view --lake out/lake --labels auto:contact-v2 --labels segments -o all.html
 ///
 ///   motionlake view --lake out/lake -o doubtful-turns.html \
 ///       --query "SELECT * FROM segments WHERE primitive = 'turn' AND confidence < 0.6"
@@ -76,7 +76,7 @@ pub struct ViewArgs {
     #[arg(long, value_name = "N", default_value_t = DEFAULT_MAX_TAKES)]
     pub max_takes: usize,
 
-    /// Label sources to draw as strips, in order (auto:contact-v1, import:gt.csv,
+    /// Label sources to draw as strips, in order (auto:contact-v2, import:gt.csv,
     /// segments:<model id>, segments for the only model); repeatable. Default: every label
     /// source, then every model.
     #[arg(long, value_name = "SOURCE")]

@@ -76,7 +76,7 @@ pub enum ViewError {
 #[derive(Debug, Clone, PartialEq)]
 pub struct ViewConfig {
     /// Label sources drawn as strips, in order, in the grammar of [`SourceRef`]
-    /// (`auto:contact-v1`, `segments:<model id>`, …). Empty: every source of `labels`, then
+    /// (`auto:contact-v2`, `segments:<model id>`, …). Empty: every source of `labels`, then
     /// every model of `segments`.
     pub labels: Vec<String>,
     /// The label map whose classes colour the strips and whose primitives a correction may use.

@@ -28,7 +28,7 @@ pub struct GraphConfig {
 
     /// Where the segments come from: `segments` (the segments table's only model),
     /// `segments:<model id or unique prefix>`, `labels` (the labels table's only source), or a
-    /// labels source such as `auto:contact-v1` (`labels:<source>` for any name).
+    /// labels source such as `auto:contact-v2` (`labels:<source>` for any name).
     #[arg(long, value_name = "SOURCE", default_value = "segments")]
     #[serde(default = "default_source")]
     pub source: SourceRef,

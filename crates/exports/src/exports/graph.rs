@@ -96,7 +96,7 @@ pub struct GraphEdge {
 /// A motion graph built from one segment source.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct MotionGraph {
-    /// The source, e.g. `segments:eb95f180758b9b60` or `auto:contact-v1`.
+    /// The source, e.g. `segments:eb95f180758b9b60` or `auto:contact-v2`.
     pub source: String,
     /// The start node (the map's `start_node` when the graph has it, else the first idle,
     /// start or other node).

@@ -30,7 +30,7 @@
 //! use motionlake_exports::exports::{self, ExportOptions};
 //! # fn demo() -> Result<(), Box<dyn std::error::Error>> {
 //! let lake = motionlake_lake::lake::Lake::open(std::path::Path::new("lake"))?;
-//! let options = ExportOptions::new(motionlake_labels::labels::table::SourceRef::labels("auto:contact-v1"))?;
+//! let options = ExportOptions::new(motionlake_labels::labels::table::SourceRef::labels("auto:contact-v2"))?;
 //! let summary = exports::export(&lake, &options, std::path::Path::new("out/graph"), &indicatif::ProgressBar::hidden())?;
 //! println!("{} nodes, {} clips", summary.nodes, summary.clips);
 //! # Ok(()) }

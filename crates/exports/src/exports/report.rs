@@ -65,7 +65,7 @@ pub struct StageRow {
 #[serde(deny_unknown_fields)]
 pub struct ReportConfig {
     /// The label source drawn beside the model's segments and scored against them [default:
-    /// the pipeline's `[labels]` source, else auto:contact-v1].
+    /// the pipeline's `[labels]` source, else auto:contact-v2].
     #[serde(default)]
     pub labels: Option<String>,
     /// The classes of the strips and the confusion matrix (a built-in map or a TOML file).

@@ -146,6 +146,7 @@ pub fn contact_sections(contact: Option<&ContactAnalysis>, start: usize, end: us
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::labels::contact::{FootThresholds, CONTACT_V1};
 
     fn analysis(left: &[bool], right: &[bool]) -> ContactAnalysis {
         ContactAnalysis {
@@ -160,6 +161,7 @@ mod tests {
             foot_height: [vec![0.0; left.len()], vec![0.0; left.len()]],
             foot_speed: [vec![0.0; left.len()], vec![0.0; left.len()]],
             root_speed: vec![0.0; left.len()],
+            thresholds: [FootThresholds::adapted(&CONTACT_V1, 0.0); 2],
         }
     }
 

@@ -1,11 +1,11 @@
-//! Kinematic auto-labels from foot contacts (`auto:contact-v1`), the baseline of thesis §2.2.2.
+//! Kinematic auto-labels from foot contacts (`auto:contact-v2`), the baseline of thesis §2.2.2.
 //!
 //! Input: world joint positions of a take (the lake's `frames`), its skeleton's canonical joints
 //! (the lake's `joint_maps`, written by `index`; else [`crate::features::map_skeleton`]) and its
 //! fps. Output: locomotion
 //! segments (steps, begin/end steps, turns, standing) and the contact analysis behind them.
 //!
-//! # The definition (version `contact-v1`; later stages rely on it)
+//! # The definition (version `contact-v2`; later stages rely on it)
 //!
 //! All thresholds are relative to the take's *leg length* `L` (mean thigh→knee + knee→ankle) and
 //! to seconds, never to file units or frames, so cm, m and inch rigs at 30 or 120 fps agree.
@@ -21,6 +21,19 @@
 //!    `min_swing_s` are filled and contact runs shorter than `min_contact_s` dropped (both at
 //!    least 2 frames, so one-frame flicker never splits a step). Runs touching the take's ends are
 //!    kept whatever their length: they are cut, not short.
+//!
+//!    **Slow feet (new in v2).** Each foot's *swing speed* is the `adapt_percentile` of its speed
+//!    over the frames it moves faster than `min_speed_on` (so standing does not count), and at
+//!    least half the other foot's. Its `speed_on` is `adapt_speed` × that swing speed when this is
+//!    lower than `speed_on`, but not below `min_speed_on`; `speed_off` keeps its ratio to
+//!    `speed_on`. A foot whose thresholds were lowered must also move its ankle `min_excursion·L`
+//!    from where it lifted off (or, cut by the take's start, from where it lands) for a swing to
+//!    count; smaller swings are jitter or weight shifts and stay contact. Low steps, shuffles and
+//!    slow walking, whose feet never leave contact-v1's thresholds, get their landings; ordinary
+//!    walking and running swing faster than `speed_on / adapt_speed` (1.7 L/s), so their feet
+//!    keep contact-v1's thresholds and labels exactly (every walk and run of the shared corpus).
+//!    Heights do not adapt: the lowest foot point, the toe, rises only centimetres in ordinary
+//!    walking, so a height threshold adapted to it moved ordinary landings.
 //! 3. **Events.** *Landing* = first frame of a contact run; *lift-off* = first frame of a swing
 //!    run (frame 0 is neither).
 //! 4. **Standing** = both feet in contact and the root slower than `stand_root_speed·L/s`
@@ -45,8 +58,11 @@
 //!    adjacent turn steps form one `turn` segment. Steps cut by the take's ends are never turns.
 //! 7. `reach` / `retrieve` are not auto-labelled.
 //!
-//! The numbers are [`ContactParams::default`]; changing them changes the labels, so a different
-//! parameter set should be written under a different source name.
+//! The numbers are [`ContactParams::default`] ([`CONTACT_V2`]); changing them changes the labels,
+//! so a different parameter set must be written under a different source name. `contact-v1` is
+//! the same definition without step 2's slow feet ([`CONTACT_V1`]: `adapt_speed` and
+//! `min_excursion` 0), kept so that labels and figures made with it can be made again
+//! ([`DEFINITIONS`]).
 //!
 //! [`floor_percentile`]: ContactParams::floor_percentile
 
@@ -64,9 +80,12 @@ use crate::lake::{read, Lake};
 use crate::motion::Skeleton;
 
 /// Version of the definition above.
-pub const VERSION: &str = "contact-v1";
+pub const VERSION: &str = "contact-v2";
 /// The label source `labels auto` writes.
-pub const SOURCE: &str = "auto:contact-v1";
+pub const SOURCE: &str = "auto:contact-v2";
+/// The named definitions: the source each writes under and its thresholds. Each name belongs to
+/// its thresholds (see [`crate::labels::config::LabelsConfig::validate`]).
+pub const DEFINITIONS: [(&str, ContactParams); 2] = [("auto:contact-v1", CONTACT_V1), (SOURCE, CONTACT_V2)];
 /// What the `annotator` column says for automatic labels.
 pub const ANNOTATOR: &str = "motionlake";
 
@@ -77,47 +96,62 @@ pub const ANNOTATOR: &str = "motionlake";
 #[serde(deny_unknown_fields, default)]
 pub struct ContactParams {
     /// Percentile (0..100) of a foot point's height over the take taken as its rest height.
-    #[arg(long, value_name = "P", default_value_t = CONTACT_V1.floor_percentile)]
+    #[arg(long, value_name = "P", default_value_t = CONTACT_V2.floor_percentile)]
     pub floor_percentile: f32,
     /// Entering contact: height above rest, in leg lengths.
-    #[arg(long, value_name = "L", default_value_t = CONTACT_V1.height_on)]
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V2.height_on)]
     pub height_on: f32,
     /// Staying in contact: height above rest, in leg lengths.
-    #[arg(long, value_name = "L", default_value_t = CONTACT_V1.height_off)]
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V2.height_off)]
     pub height_off: f32,
     /// Entering contact: point speed, in leg lengths per second.
-    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V1.speed_on)]
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V2.speed_on)]
     pub speed_on: f32,
     /// Staying in contact: point speed, in leg lengths per second.
-    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V1.speed_off)]
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V2.speed_off)]
     pub speed_off: f32,
     /// Half-width of the central difference for point speeds, in seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.speed_window_s)]
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V2.speed_window_s)]
     pub speed_window_s: f32,
     /// Shortest contact kept, in seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.min_contact_s)]
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V2.min_contact_s)]
     pub min_contact_s: f32,
     /// Shortest swing kept, in seconds (shorter gaps in a contact are filled).
-    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.min_swing_s)]
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V2.min_swing_s)]
     pub min_swing_s: f32,
     /// Standing: root speed limit, in leg lengths per second.
-    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V1.stand_root_speed)]
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V2.stand_root_speed)]
     pub stand_root_speed: f32,
     /// Half-width of the central difference for the root speed, in seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.root_window_s)]
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V2.root_window_s)]
     pub root_window_s: f32,
     /// Shortest standing, in seconds.
-    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V1.stand_min_s)]
+    #[arg(long, value_name = "SECONDS", default_value_t = CONTACT_V2.stand_min_s)]
     pub stand_min_s: f32,
     /// Turn: least heading change over the step, in degrees.
-    #[arg(long, value_name = "DEGREES", default_value_t = CONTACT_V1.turn_min_deg)]
+    #[arg(long, value_name = "DEGREES", default_value_t = CONTACT_V2.turn_min_deg)]
     pub turn_min_deg: f32,
     /// Turn: most root travel over the step, in leg lengths.
-    #[arg(long, value_name = "L", default_value_t = CONTACT_V1.turn_max_travel)]
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V2.turn_max_travel)]
     pub turn_max_travel: f32,
+    /// Adaptive speed: the fraction of the foot's swing speed at which it enters contact, when
+    /// that is below speed_on (0 = fixed thresholds, as in contact-v1).
+    #[arg(long, value_name = "FRACTION", default_value_t = CONTACT_V2.adapt_speed)]
+    pub adapt_speed: f32,
+    /// Percentile (0..100) of the foot's speed over its moving frames taken as its swing speed.
+    #[arg(long, value_name = "P", default_value_t = CONTACT_V2.adapt_percentile)]
+    pub adapt_percentile: f32,
+    /// The lowest adapted speed_on, in leg lengths per second; a foot faster than this is moving.
+    #[arg(long, value_name = "L_PER_S", default_value_t = CONTACT_V2.min_speed_on)]
+    pub min_speed_on: f32,
+    /// Shortest swing excursion of a foot judged by adapted thresholds: a swing whose ankle moves
+    /// less than this (leg lengths, 3D, from where it lifted off) is still contact (0 = off).
+    #[arg(long, value_name = "L", default_value_t = CONTACT_V2.min_excursion)]
+    pub min_excursion: f32,
 }
 
-/// The thresholds of `contact-v1`.
+
+/// The thresholds of `contact-v1`: fixed, the same for every foot and take.
 pub const CONTACT_V1: ContactParams = ContactParams {
     floor_percentile: 5.0,
     height_on: 0.06,
@@ -132,11 +166,21 @@ pub const CONTACT_V1: ContactParams = ContactParams {
     stand_min_s: 0.3,
     turn_min_deg: 45.0,
     turn_max_travel: 0.5,
+    adapt_speed: 0.0,
+    adapt_percentile: 90.0,
+    min_speed_on: 0.1,
+    min_excursion: 0.0,
 };
+
+/// The thresholds of `contact-v2`: contact-v1's, lowered per foot and take for feet that swing
+/// slowly or low (shuffles, small steps in turns, slow walking), with the shortest excursion
+/// guarding the lowered thresholds against jitter. Ordinary walking and running swing fast and
+/// high enough that the adapted thresholds are contact-v1's.
+pub const CONTACT_V2: ContactParams = ContactParams { adapt_speed: 0.35, min_excursion: 0.05, ..CONTACT_V1 };
 
 impl Default for ContactParams {
     fn default() -> Self {
-        CONTACT_V1
+        CONTACT_V2
     }
 }
 
@@ -168,6 +212,17 @@ impl ContactParams {
         }
         if !(self.turn_min_deg.is_finite() && self.turn_min_deg > 0.0 && self.turn_min_deg <= 360.0) {
             return Err(bad("contact.turn_min_deg", format!("must be above 0 and at most 360 degrees, not {}", self.turn_min_deg)));
+        }
+        for (key, v) in [("contact.adapt_speed", self.adapt_speed), ("contact.min_excursion", self.min_excursion)] {
+            if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+                return Err(bad(key, format!("must be 0 (off) to 10, not {v}")));
+            }
+        }
+        if !(self.adapt_percentile.is_finite() && (0.0..=100.0).contains(&self.adapt_percentile)) {
+            return Err(bad("contact.adapt_percentile", format!("must be a percentile, 0 to 100, not {}", self.adapt_percentile)));
+        }
+        if !(self.min_speed_on.is_finite() && self.min_speed_on > 0.0 && self.min_speed_on <= self.speed_on) {
+            return Err(bad("contact.min_speed_on", format!("must be above 0 and at most speed_on ({}), not {}", self.speed_on, self.min_speed_on)));
         }
         if self.height_on > self.height_off {
             return Err(bad("contact.height_on", format!("({}) must not be above height_off ({}): entering contact is the stricter test", self.height_on, self.height_off)));
@@ -320,6 +375,45 @@ pub struct ContactAnalysis {
     pub foot_speed: [Vec<f32>; 2],
     /// Per frame: root speed, leg lengths per second.
     pub root_speed: Vec<f32>,
+    /// Per side: the thresholds the foot was judged by (contact-v1's, or lower where they adapt).
+    pub thresholds: [FootThresholds; 2],
+}
+
+/// The contact thresholds one foot of one take was judged by, after adaptation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FootThresholds {
+    /// The foot's swing speed: the adapt percentile of its speed over its moving frames, at least
+    /// half the faster foot's (leg lengths per second; 0 when it never moves).
+    pub swing_speed: f32,
+    /// Whether the speed thresholds were lowered from the fixed ones for this foot.
+    pub adapted: bool,
+    /// Entering contact: height above rest, leg lengths.
+    pub height_on: f32,
+    /// Staying in contact: height above rest, leg lengths.
+    pub height_off: f32,
+    /// Entering contact: speed, leg lengths per second.
+    pub speed_on: f32,
+    /// Staying in contact: speed, leg lengths per second.
+    pub speed_off: f32,
+}
+
+impl FootThresholds {
+    /// The thresholds for a foot that swings at `swing_speed`: speed_on is the adapt fraction of
+    /// it, kept between min_speed_on and the fixed speed_on, and speed_off keeps the fixed ratio
+    /// to speed_on, so the hysteresis is the same at every speed. Heights stay fixed: the lowest
+    /// foot point (the toe) rises only centimetres in ordinary walking, so a height adapted to it
+    /// moved ordinary landings by frames (measured on the corpus).
+    pub fn adapted(params: &ContactParams, swing_speed: f32) -> FootThresholds {
+        let speed_on = if params.adapt_speed > 0.0 { (params.adapt_speed * swing_speed).clamp(params.min_speed_on, params.speed_on) } else { params.speed_on };
+        FootThresholds {
+            swing_speed,
+            adapted: speed_on < params.speed_on,
+            height_on: params.height_on,
+            height_off: params.height_off,
+            speed_on,
+            speed_off: speed_on * params.speed_off / params.speed_on,
+        }
+    }
 }
 
 /// A run of equal values: `[start, end)`.
@@ -484,6 +578,24 @@ fn drop_short(values: &mut [bool], value: bool, min: usize) {
     }
 }
 
+/// Turns swings between two contacts in which `track` never gets `min` away from where it lifted
+/// off back into contact: with thresholds lowered for slow feet, jitter and weight shifts must
+/// not become steps.
+fn fill_small_swings(values: &mut [bool], track: &[Vec3], min: f32) {
+    let rs = runs(values);
+    if rs.len() < 2 {
+        // Never in contact, or never off it: nothing to compare a swing with.
+        return;
+    }
+    for r in rs {
+        // A swing cut by the take's start is measured back from its landing.
+        let from = if r.start > 0 { track[r.start - 1] } else { track[r.end] };
+        if !r.on && track[r.start..r.end].iter().all(|p| (*p - from).length() < min) {
+            values[r.start..r.end].iter_mut().for_each(|v| *v = true);
+        }
+    }
+}
+
 /// Contact detection for one take (steps 1–4 of the module doc).
 pub fn analyse(loco: &Locomotion, params: &ContactParams) -> Result<ContactAnalysis, String> {
     let n = loco.frames();
@@ -517,18 +629,38 @@ pub fn analyse(loco: &Locomotion, params: &ContactParams) -> Result<ContactAnaly
     let mut contact: [Vec<bool>; 2] = [vec![false; n], vec![false; n]];
     let mut foot_height: [Vec<f32>; 2] = Default::default();
     let mut foot_speed: [Vec<f32>; 2] = Default::default();
+    let mut rel: [Vec<Vec<f32>>; 2] = Default::default();
+    let mut spd: [Vec<Vec<f32>>; 2] = Default::default();
     for (s, foot) in loco.feet.iter().enumerate() {
-        let rel: Vec<Vec<f32>> = foot.iter().enumerate().map(|(p, tr)| tr.iter().map(|x| (x.dot(up) - rest[p]) / l).collect()).collect();
-        let spd: Vec<Vec<f32>> = foot.iter().map(|tr| speeds(tr, k, fps).into_iter().map(|v| v / l).collect()).collect();
-        foot_height[s] = (0..n).map(|t| rel.iter().map(|r| r[t]).fold(f32::INFINITY, f32::min)).collect();
-        foot_speed[s] = (0..n).map(|t| spd.iter().map(|v| v[t]).fold(f32::INFINITY, f32::min)).collect();
+        rel[s] = foot.iter().enumerate().map(|(p, tr)| tr.iter().map(|x| (x.dot(up) - rest[p]) / l).collect()).collect();
+        spd[s] = foot.iter().map(|tr| speeds(tr, k, fps).into_iter().map(|v| v / l).collect()).collect();
+        foot_height[s] = (0..n).map(|t| rel[s].iter().map(|r| r[t]).fold(f32::INFINITY, f32::min)).collect();
+        foot_speed[s] = (0..n).map(|t| spd[s].iter().map(|v| v[t]).fold(f32::INFINITY, f32::min)).collect();
+    }
+    // Each foot's swing: the percentile over the frames it moves in, so that standing, however
+    // long, does not pull it down; a foot is held to at least half the other's swing, so that a
+    // foot that barely moves is not judged by thresholds made for jitter.
+    let swing = |speed: &[f32]| {
+        let mut moving: Vec<f32> = speed.iter().copied().filter(|&v| v > params.min_speed_on).collect();
+        if moving.is_empty() { 0.0 } else { percentile(&mut moving, params.adapt_percentile) }
+    };
+    let swing_speed = [swing(&foot_speed[0]), swing(&foot_speed[1])];
+    let thresholds = [0, 1].map(|s| FootThresholds::adapted(params, swing_speed[s].max(swing_speed[1 - s] / 2.0)));
+    let min_excursion = params.min_excursion * l;
+    for (s, foot) in loco.feet.iter().enumerate() {
+        let th = thresholds[s];
+        let (rel, spd) = (&rel[s], &spd[s]);
         let planted = |t: usize, h: f32, v: f32| (0..foot.len()).any(|p| rel[p][t] < h && spd[p][t] < v);
         let mut on = false;
         for (t, c) in contact[s].iter_mut().enumerate() {
-            on = if on { planted(t, params.height_off, params.speed_off) } else { planted(t, params.height_on, params.speed_on) };
+            on = if on { planted(t, th.height_off, th.speed_off) } else { planted(t, th.height_on, th.speed_on) };
             *c = on;
         }
         drop_short(&mut contact[s], false, seconds_to_frames(params.min_swing_s, fps, 2));
+        // A foot judged by contact-v1's thresholds is judged exactly as in contact-v1.
+        if th.adapted && min_excursion > 0.0 {
+            fill_small_swings(&mut contact[s], &foot[0], min_excursion);
+        }
         drop_short(&mut contact[s], true, seconds_to_frames(params.min_contact_s, fps, 2));
     }
 
@@ -561,7 +693,7 @@ pub fn analyse(loco: &Locomotion, params: &ContactParams) -> Result<ContactAnaly
         prev = Some(a);
     }
     let ground = loco.root.iter().map(|p| [p.dot(e1), p.dot(e2)]).collect();
-    Ok(ContactAnalysis { fps, leg_length: l, up: up.to_array(), floor, contact, standing, heading, ground, foot_height, foot_speed, root_speed })
+    Ok(ContactAnalysis { fps, leg_length: l, up: up.to_array(), floor, contact, standing, heading, ground, foot_height, foot_speed, root_speed, thresholds })
 }
 
 /// Steps, turns and `none` from a contact analysis (steps 5–6 of the module doc).
@@ -806,14 +938,14 @@ pub fn label_takes(
     Ok((out, skipped))
 }
 
-/// Auto-labels the lake's takes (all, or `only`) and replaces the `auto:contact-v1` source.
+/// Auto-labels the lake's takes (all, or `only`) and replaces the `auto:contact-v2` source.
 ///
 /// With `only`, the source's rows for other takes are kept.
 pub fn label_lake(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>) -> Result<AutoSummary, LabelError> {
     label_lake_with(lake, params, SOURCE, only, false)
 }
 
-/// [`label_lake`] with the labels written under `source` (thresholds other than `contact-v1`'s
+/// [`label_lake`] with the labels written under `source` (thresholds other than `contact-v2`'s
 /// need a name of their own), or with `dry_run` only the reports.
 pub fn label_lake_with(lake: &Lake, params: &ContactParams, source: &str, only: Option<&HashSet<String>>, dry_run: bool) -> Result<AutoSummary, LabelError> {
     // Held from the first read of a take to the publication (see `table::replace_source_locked`).
@@ -868,6 +1000,11 @@ mod tests {
     /// floor). `swings`: (side, lift frame, land frame, forward distance, turn in degrees); the
     /// root follows the mean of the feet and turns with the last swing's rotation.
     fn synthetic(frames: usize, swings: &[(usize, usize, usize, f32, f32)]) -> Locomotion {
+        synthetic_lift(frames, swings, 0.15)
+    }
+
+    /// [`synthetic`] with the swinging foot lifted `lift` leg lengths at mid-swing.
+    fn synthetic_lift(frames: usize, swings: &[(usize, usize, usize, f32, f32)], lift_height: f32) -> Locomotion {
         let fps = 60.0;
         let mut feet_x = [vec![0f32; frames], vec![0f32; frames]];
         let mut yaw = vec![0f32; frames];
@@ -880,7 +1017,7 @@ mod tests {
                 if t >= a && t < b {
                     let u = (t - a) as f32 / (b - a) as f32;
                     feet_x[side][t] = pos[side] + dist * u;
-                    lift[side][t] = 0.15 * (std::f32::consts::PI * u).sin();
+                    lift[side][t] = lift_height * (std::f32::consts::PI * u).sin();
                     yaw[t] = angle + turn.to_radians() * u;
                 } else if t == b {
                     pos[side] += dist;
@@ -919,8 +1056,33 @@ mod tests {
     }
 
     fn labels(loco: &Locomotion) -> Vec<(String, usize, usize)> {
-        let l = label(loco, &ContactParams::default()).unwrap();
+        labels_with(loco, &ContactParams::default())
+    }
+
+    fn labels_with(loco: &Locomotion, params: &ContactParams) -> Vec<(String, usize, usize)> {
+        let l = label(loco, params).unwrap();
         l.segments.iter().map(|s| (s.primitive.clone(), s.start, s.end)).collect()
+    }
+
+    fn primitives(segs: &[(String, usize, usize)]) -> Vec<&str> {
+        segs.iter().map(|s| s.0.as_str()).collect()
+    }
+
+    /// Adds a reproducible jitter of up to ±`amplitude` leg lengths to every foot point, as a
+    /// marker-based capture shows on a planted foot.
+    fn jitter(loco: &mut Locomotion, amplitude: f32) {
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state = state.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32 - 0.5) * 2.0 * amplitude
+        };
+        for side in &mut loco.feet {
+            for track in side {
+                for p in track {
+                    *p += Vec3::new(next(), next(), next());
+                }
+            }
+        }
     }
 
     fn near(a: usize, b: usize) -> bool {
@@ -974,6 +1136,99 @@ mod tests {
         loco.feet[1][1][75].y += 0.3;
         let a = analyse(&loco, &ContactParams::default()).unwrap();
         assert_eq!(a.landings(1).len(), 1, "{:?}", runs(&a.contact[1]));
+    }
+
+    /// Start, two steps and a closing step, with the feet lifted `lift` and each full swing
+    /// taking `swing` frames for `stride` leg lengths (the first and the last are half strides at
+    /// the same speed): the take and its landings.
+    fn start_walk_stop(lift: f32, swing: usize, stride: f32) -> (Locomotion, Vec<usize>) {
+        let mut events = Vec::new();
+        let mut t = 60;
+        for (i, side) in [0, 1, 0, 1].into_iter().enumerate() {
+            let (dist, frames) = if i == 0 || i == 3 { (stride / 2.0, swing / 2) } else { (stride, swing) };
+            events.push((side, t, t + frames, dist, 0.0));
+            t += frames + 6;
+        }
+        let landings = events.iter().map(|e| e.2).collect();
+        (synthetic_lift(t + 90, &events, lift), landings)
+    }
+
+    const WALK: [&str; 6] = ["none", "begin_left_step", "right_step", "left_step", "end_right_step", "none"];
+
+    fn assert_steps_land_at(segs: &[(String, usize, usize)], landings: &[usize]) {
+        assert_eq!(primitives(segs), WALK, "{segs:?}");
+        for (seg, &land) in segs[1..5].iter().zip(landings) {
+            assert!(near(seg.2, land), "a step ends {} frames from its landing at {land}: {segs:?}", seg.2.abs_diff(land));
+        }
+    }
+
+    #[test]
+    fn contact_v2_finds_low_steps_that_contact_v1_misses() {
+        // The feet lift 0.03 leg lengths (about 3 cm) and glide 0.3 L in 0.6 s (0.5 L/s): never
+        // above contact-v1's height_on, never faster than its speed_on.
+        let (loco, landings) = start_walk_stop(0.03, 36, 0.3);
+        assert_eq!(primitives(&labels_with(&loco, &CONTACT_V1)), ["none"], "contact-v1 sees one long standing");
+        let segs = labels_with(&loco, &CONTACT_V2);
+        assert_steps_land_at(&segs, &landings);
+        let a = analyse(&loco, &CONTACT_V2).unwrap();
+        for t in &a.thresholds {
+            assert!(t.speed_on < CONTACT_V1.speed_on && t.speed_on >= CONTACT_V2.min_speed_on, "{t:?}");
+            assert!((t.speed_off / t.speed_on - CONTACT_V1.speed_off / CONTACT_V1.speed_on).abs() < 1e-4, "{t:?}");
+        }
+    }
+
+    #[test]
+    fn contact_v2_finds_slow_steps_and_keeps_ordinary_walking_as_contact_v1() {
+        // A slow walk: 0.4 L strides in 1 s, lifted 0.05 L.
+        let (loco, landings) = start_walk_stop(0.05, 60, 0.4);
+        assert_ne!(primitives(&labels_with(&loco, &CONTACT_V1)), WALK);
+        assert_steps_land_at(&labels_with(&loco, &CONTACT_V2), &landings);
+        // Ordinary walking (1 L strides in 0.5 s, lifted 0.15 L) adapts nothing: the same labels.
+        for (lift, swing, stride) in [(0.15, 30, 1.0), (0.25, 20, 1.6)] {
+            let (loco, landings) = start_walk_stop(lift, swing, stride);
+            let v1 = labels_with(&loco, &CONTACT_V1);
+            assert_steps_land_at(&v1, &landings);
+            assert_eq!(labels_with(&loco, &CONTACT_V2), v1);
+            let a = analyse(&loco, &CONTACT_V2).unwrap();
+            let fixed = FootThresholds::adapted(&CONTACT_V1, 0.0);
+            for t in &a.thresholds {
+                assert_eq!((t.height_on, t.height_off, t.speed_on, t.speed_off), (fixed.height_on, fixed.height_off, fixed.speed_on, fixed.speed_off), "{t:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn contact_v2_finds_the_shuffles_of_a_turn_on_the_spot() {
+        // Four small sliding steps (0.12 L, lifted 0.01 L, 0.4 s each) turning the body 50° each.
+        let mut events = Vec::new();
+        let mut t = 60;
+        for side in [0, 1, 0, 1] {
+            events.push((side, t, t + 24, 0.12, 50.0));
+            t += 30;
+        }
+        let loco = synthetic_lift(t + 90, &events, 0.01);
+        assert_eq!(primitives(&labels_with(&loco, &CONTACT_V1)), ["none"]);
+        let segs = labels_with(&loco, &CONTACT_V2);
+        let a = label(&loco, &CONTACT_V2).unwrap();
+        let lands: Vec<(usize, usize)> = a.steps.iter().map(|s| (s.side, s.end)).collect();
+        assert_eq!(lands.len(), 4, "{segs:?}");
+        for (&(side, end), e) in lands.iter().zip(&events) {
+            assert!(side == e.0 && near(end, e.2), "{lands:?} vs {events:?}");
+        }
+        // 200° without travelling: one turn between the weight shift and the settling.
+        assert_eq!(primitives(&segs), ["none", "turn", "none"], "{segs:?}");
+    }
+
+    #[test]
+    fn contact_v2_does_not_make_steps_of_jitter_or_a_weight_shift() {
+        // Standing 5 s with ±0.004 L of jitter on every foot point, and one foot sliding 0.03 L
+        // over half a second (a weight shift, not a step).
+        let mut loco = synthetic_lift(300, &[(0, 120, 150, 0.03, 0.0)], 0.005);
+        jitter(&mut loco, 0.004);
+        assert_eq!(primitives(&labels_with(&loco, &CONTACT_V2)), ["none"]);
+        // Without the shortest excursion the lowered thresholds would see a step there.
+        let no_guard = ContactParams { min_excursion: 0.0, ..CONTACT_V2 };
+        assert_ne!(primitives(&labels_with(&loco, &no_guard)), ["none"]);
     }
 
     #[test]

@@ -8,7 +8,7 @@
 //! - [`vocab`]: the ten primitives of thesis Table 4.1 ([`vocab::PRIMITIVES`]) and label maps
 //!   (granularities such as *Walk 3* or *Mixed 10*, TOML under `pipelines/labels/`).
 //! - [`import`]: annotation files (CSV, JSON, Parquet) → checked segments.
-//! - [`contact`]: foot contacts → locomotion labels (`auto:contact-v1`), the kinematic baseline of
+//! - [`contact`]: foot contacts → locomotion labels (`auto:contact-v2`), the kinematic baseline of
 //!   thesis §2.2.2.
 //! - [`noise`]: random label noise, boundary noise and boundary masking, seeded.
 //! - [`eval`]: frame accuracy, segmental edit score, F1@k, per-class precision/recall and the

@@ -213,9 +213,21 @@ pub fn label_picture(image: &MotionImage, sources: &[(String, Vec<Segment>)], ma
     render_rgb(image, &strips, &map.legend(), options).map_err(|e| LabelError::Invalid(format!("rendering: {e}")))
 }
 
+/// Both feet's thresholds as guide lines, each value once (they differ only where they adapted).
+fn guides(per_foot: [[f32; 2]; 2]) -> Vec<f32> {
+    let mut out: Vec<f32> = Vec::new();
+    for v in per_foot.into_iter().flatten() {
+        if !out.iter().any(|g| (g - v).abs() < 1e-6) {
+            out.push(v);
+        }
+    }
+    out
+}
+
 /// A picture of one take: the motion image, one strip per label source (classes of `map`), and
 /// with `analysis` the two contact strips and panels of foot height, foot speed, root speed and
-/// heading with the thresholds of `params` as dashed guides.
+/// heading with the thresholds each foot was judged by (and `params`' standing speed) as dashed
+/// guides.
 pub fn take_picture(
     image: &MotionImage,
     sources: &[(String, Vec<Segment>)],
@@ -245,9 +257,9 @@ pub fn take_picture(
             title: "foot height (leg lengths)".into(),
             curves: pair(&a.foot_height),
             range: (0.0, 0.3),
-            guides: vec![p.height_on, p.height_off],
+            guides: guides(a.thresholds.map(|t| [t.height_on, t.height_off])),
         });
-        panels.push(Panel { title: "foot speed (l/s)".into(), curves: pair(&a.foot_speed), range: (0.0, 3.0), guides: vec![p.speed_on, p.speed_off] });
+        panels.push(Panel { title: "foot speed (l/s)".into(), curves: pair(&a.foot_speed), range: (0.0, 3.0), guides: guides(a.thresholds.map(|t| [t.speed_on, t.speed_off])) });
         panels.push(Panel {
             title: "root speed (l/s)".into(),
             curves: vec![Curve { name: "root".into(), values: a.root_speed.clone(), colour: [0, 0, 0] }],

@@ -74,7 +74,7 @@ impl LabelRow {
     }
 }
 
-/// A label source in a table: `labels` + `auto:contact-v1`, or `segments` + a model id.
+/// A label source in a table: `labels` + `auto:contact-v2`, or `segments` + a model id.
 ///
 /// Written as text (`graph --source`, `render --labels`, `labels explain --labels`,
 /// `eval --reference/--candidate`, `[graph] source`) in one grammar, which [`SourceRef::parse`]
@@ -86,7 +86,7 @@ impl LabelRow {
 /// | `segments:<model id>` | that model's segments; a unique prefix of the id will do |
 /// | `labels` | the labels table's only source |
 /// | `labels:<source>` | that labels source, whatever its name |
-/// | anything else, e.g. `auto:contact-v1` | that labels source (a unique prefix will do) |
+/// | anything else, e.g. `auto:contact-v2` | that labels source (a unique prefix will do) |
 #[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Deserialize)]
 #[serde(from = "String")]
 pub struct SourceRef {
@@ -399,7 +399,7 @@ mod source_grammar {
             ("segments:eb95", SEGMENTS_TABLE, "eb95"),
             ("labels", LABELS_TABLE, SourceRef::ONLY),
             ("labels:segments", LABELS_TABLE, "segments"),
-            ("auto:contact-v1", LABELS_TABLE, "auto:contact-v1"),
+            ("auto:contact-v2", LABELS_TABLE, "auto:contact-v2"),
             ("import:walks.csv", LABELS_TABLE, "import:walks.csv"),
             ("segmentsfoo", LABELS_TABLE, "segmentsfoo"),
         ];
@@ -410,14 +410,14 @@ mod source_grammar {
 
     #[test]
     fn display_is_the_inverse_of_parse_for_every_name() {
-        let names = ["*", "segments", "labels", "segments:x", "labels:y", "auto:contact-v1", "segmentsfoo", "", ":"];
+        let names = ["*", "segments", "labels", "segments:x", "labels:y", "auto:contact-v2", "segmentsfoo", "", ":"];
         for table in [LABELS_TABLE, SEGMENTS_TABLE] {
             for name in names {
                 let source = SourceRef::in_table(table, name);
                 assert_eq!(SourceRef::parse(&source.to_string()), source, "{table} {name:?} written as {source}");
             }
         }
-        assert_eq!(SourceRef::labels("auto:contact-v1").to_string(), "auto:contact-v1");
+        assert_eq!(SourceRef::labels("auto:contact-v2").to_string(), "auto:contact-v2");
         assert_eq!(SourceRef::labels("segments").to_string(), "labels:segments");
         assert_eq!(SourceRef::in_table(SEGMENTS_TABLE, "*").to_string(), "segments");
     }

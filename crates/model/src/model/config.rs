@@ -26,7 +26,7 @@ pub struct TrainConfig {
     #[arg(long, value_name = "DIR")]
     pub lake: Option<PathBuf>,
 
-    /// The label source to learn, as `graph --source` names one [default: auto:contact-v1].
+    /// The label source to learn, as `graph --source` names one [default: auto:contact-v2].
     #[arg(long, value_name = "SOURCE")]
     pub labels: Option<String>,
 
@@ -306,7 +306,7 @@ mod tests {
 
     #[test]
     fn the_command_line_wins_over_the_file_and_folds_exclude_holdout() {
-        let file = TrainConfig { epochs: Some(150), batch: Some(4), folds: Some(5), labels: Some("auto:contact-v1".into()), ..TrainConfig::default() };
+        let file = TrainConfig { epochs: Some(150), batch: Some(4), folds: Some(5), labels: Some("auto:contact-v2".into()), ..TrainConfig::default() };
         let line = TrainConfig { epochs: Some(2), holdout: Some(0.3), ..TrainConfig::default() };
         let c = line.over(file.clone());
         assert_eq!((c.epochs, c.batch, c.folds, c.holdout), (Some(2), Some(4), None, Some(0.3)));
@@ -332,7 +332,7 @@ mod tests {
     fn the_shipped_recipe_parses_and_is_valid() {
         let c = TrainConfig::load(Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../pipelines/train-sample.toml"))).unwrap();
         assert_eq!(c.validate(), Ok(()));
-        assert_eq!((c.options().epochs, c.source().to_string()), (150, "auto:contact-v1".to_string()));
+        assert_eq!((c.options().epochs, c.source().to_string()), (150, "auto:contact-v2".to_string()));
     }
 
     #[test]
