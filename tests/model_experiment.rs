@@ -88,7 +88,7 @@ fn the_cross_dataset_protocol_scores_a_source_it_never_trained_on_in_its_own_fra
     ]);
     let md = std::fs::read_to_string(out.join("cross-dataset.md")).unwrap();
     assert_eq!(stdout.trim(), md.trim(), "stdout and cross-dataset.md are the same report");
-    for want in ["## walk-3", "## mixed-10", "| cmu/ > games105/ | native | dtfcn |", "| cmu/ > games105/ | 30fps+mirror | dtfcn |", "Viterbi F1@50"] {
+    for want in ["## walk-3", "## mixed-10", "| cmu/ > games105/ | native | dtfcn |", "| cmu/ > games105/ | 30fps+mirror | dtfcn |", "Viterbi F1@50", "learned F1@50"] {
         assert!(md.contains(want), "missing {want:?} in\n{md}");
     }
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("cross-dataset.json")).unwrap()).unwrap();
@@ -97,7 +97,7 @@ fn the_cross_dataset_protocol_scores_a_source_it_never_trained_on_in_its_own_fra
     let field = |r: &serde_json::Value, k: &str| r[k].as_u64().unwrap();
     for r in results {
         assert!(field(r, "train_takes") >= 3 && field(r, "test_takes") >= 3, "{r}");
-        for m in ["test", "decoded"] {
+        for m in ["test", "decoded", "learned"] {
             let acc = r[m]["all"]["accuracy"].as_f64().unwrap();
             assert!((0.0..=100.0).contains(&acc), "{m}: {acc}");
         }
@@ -105,7 +105,17 @@ fn the_cross_dataset_protocol_scores_a_source_it_never_trained_on_in_its_own_fra
         // Every recipe scores the same test frames: the GAMES-105 takes' own.
         assert_eq!(r["test"]["all"]["frames"], results[0]["test"]["all"]["frames"]);
         assert_eq!(r["decoded"]["all"]["frames"], results[0]["test"]["all"]["frames"]);
+        // Learned minimums: one per class, within their bounds; without a time base, the default.
+        let mins: Vec<f64> = r["learned_min_seconds"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+        let classes = if r["label_map"] == "walk-3" { 3 } else { 10 };
+        assert_eq!(mins.len(), classes, "{r}");
+        assert!(mins.iter().all(|m| (0.1..=1.0).contains(m)), "{mins:?}");
+        if r["recipe"] == "native" {
+            assert!(mins.iter().all(|m| *m == 0.1), "{mins:?}");
+        }
     }
+    // CMU's steps last about half a second: on the time base some class learns more than 0.1 s.
+    assert!(results.iter().filter(|r| r["recipe"] != "native").any(|r| r["learned_min_seconds"].as_array().unwrap().iter().any(|v| v.as_f64().unwrap() > 0.15)), "no minimum was learned");
     // CMU is at 120 fps: on the 30 fps time base it trains on a quarter of the frames.
     let (native, at30) = (field(&results[0], "train_frames") as f64, field(&results[1], "train_frames") as f64);
     assert_eq!((results[0]["recipe"].as_str(), results[1]["recipe"].as_str()), (Some("native"), Some("30fps+mirror")));

@@ -38,12 +38,18 @@ fn setup(dir: &Path, epochs: usize, seed: u64) -> Option<(Lake, PathBuf)> {
 }
 
 fn train_model(lake: &Lake, path: &Path, epochs: usize, seed: u64) -> PathBuf {
+    train_model_with(lake, path, epochs, seed, |_| None)
+}
+
+/// [`train_model`] with the card's minimum durations from `min_seconds(classes)`.
+fn train_model_with(lake: &Lake, path: &Path, epochs: usize, seed: u64, min_seconds: impl Fn(&[String]) -> Option<Vec<f64>>) -> PathBuf {
     let map = LabelMap::builtin("mixed-10").unwrap();
     let data = train::load_training_data(lake, &SourceRef::labels(contact::SOURCE), &map, None).unwrap();
     let examples: Vec<&Example> = data.examples.iter().collect();
     let options = TrainOptions { epochs, seed, ..TrainOptions::default() };
     let (net, _) = train::train(Architecture::thesis(3, 10), &examples, &[], &options, |_| {}).unwrap();
-    let card = train::model_card(&net, &map, &data.image, serde_json::json!({ "test": true }));
+    let mut card = train::model_card(&net, &map, &data.image, serde_json::json!({ "test": true }));
+    card.min_seconds = min_seconds(&map.classes);
     std::fs::write(path, onnx::export(&net, &card).unwrap()).unwrap();
     path.to_path_buf()
 }
@@ -343,4 +349,27 @@ fn viterbi_segments_obey_the_step_grammar_and_the_minimum_duration() {
     let argmax = segment_lake(&lake, &model, &SegmentOptions { force: true, ..SegmentOptions::default() }, &ProgressBar::hidden()).unwrap();
     assert_eq!(argmax.decoder, Decoder::Argmax);
     assert!(decoded < argmax.segments, "Viterbi {decoded} segments, arg-max {}", argmax.segments);
+
+    // A model whose card carries a minimum per class decodes with them, unless the run gives one.
+    let step_min = |p: &str| if p.ends_with("step") { 0.3 } else { 0.1 };
+    let per_class = train_model_with(&lake, &tmp.path().join("per-class.onnx"), 3, 5, |classes| Some(classes.iter().map(|c| step_min(c)).collect()));
+    let model = SegmentModel::load(&per_class, Some(&lib), 1).unwrap();
+    let id = model.card().model_id.clone();
+    let learned = SegmentOptions { decoder: Decoder::Viterbi, ..SegmentOptions::default() };
+    let s = segment_lake(&lake, &model, &learned, &ProgressBar::hidden()).unwrap();
+    let segs = motionlake::labels::table::read_source(&lake, &SourceRef::in_table("segments", id)).unwrap();
+    let (mut short_steps, mut inner_steps) = (0, 0);
+    for take in read::sequences(&lake).unwrap().into_iter().filter(|t| t.ok && t.frame_count > 0) {
+        let list = &segs[&take.sequence_id];
+        for seg in &list[1..list.len().saturating_sub(1)] {
+            let min = (step_min(&seg.primitive) * take.fps).round() as usize;
+            assert!(seg.end - seg.start >= min, "{}: {} lasts {} frames, under its {min}", take.source_path, seg.primitive, seg.end - seg.start);
+            if step(&seg.primitive) {
+                inner_steps += 1;
+                short_steps += usize::from(seg.end - seg.start < (0.3 * take.fps).round() as usize);
+            }
+        }
+    }
+    assert!(inner_steps > 5 && short_steps == 0, "{inner_steps} inner steps, {short_steps} short");
+    assert!(s.segments < decoded, "longer minimums make fewer segments: {} vs {decoded}", s.segments);
 }

@@ -19,7 +19,8 @@ use motionlake::segments::{SegmentConfig, SegmentOptions, SegmentSummary};
 ///                       minimum confidence of its primitive
 ///
 /// Segments are decoded from the probabilities by Viterbi (--decode viterbi, the default): the
-/// most probable labelling in which every primitive lasts at least --min-duration (0.1 s) and
+/// most probable labelling in which every primitive lasts at least its minimum duration (the
+/// model's, learned per primitive from its training labels, or --min-duration for all) and
 /// steps obey their grammar (left and right alternate, a begin step follows none, an end step
 /// precedes it). --decode argmax gives the maximal runs of each frame's most probable class.
 ///

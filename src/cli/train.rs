@@ -376,6 +376,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         }
         let mut card = train::model_card(&trained.net, &map, &data.image, training);
         card.temperature = calibration.map(|c| c.temperature);
+        card.min_seconds = train::learned_min_seconds(&trs, classes.len(), frame_rate);
+        if let Some(m) = &card.min_seconds {
+            let each: Vec<String> = classes.iter().zip(m).map(|(c, s)| format!("{c} {s:.2} s")).collect();
+            summary_lines.push(format!("decoding: shortest segments learned from the training labels: {}", each.join(", ")));
+        }
         let bytes = onnx::export(&trained.net, &card)?;
         let model_id = onnx::model_id(&trained.net, &card)?;
         if let Some(dir) = output.parent().filter(|d| !d.as_os_str().is_empty()) {

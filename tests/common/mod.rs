@@ -195,6 +195,7 @@ pub fn card_for(arch: &motionlake::model::Architecture) -> motionlake::model::Mo
         dataset_ranges: None,
         frame_rate: None,
         temperature: None,
+        min_seconds: None,
         training: serde_json::json!({ "note": "randomly initialized, untrained" }),
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
     }

@@ -41,6 +41,11 @@ pub struct ModelCard {
     /// takes; `None` (as 1) for models trained without held-out takes or before calibration.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub temperature: Option<f64>,
+    /// Per class (in `labels` order), the shortest segment the Viterbi decoder makes, in
+    /// seconds, learned from the training labels ([`crate::segments::decode::learned_min_seconds`]);
+    /// `None` for models trained before, which decode with one minimum for every class.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub min_seconds: Option<Vec<f64>>,
     /// How it was trained: a free-form summary (takes, frames, epochs, seed, label source, metrics).
     pub training: serde_json::Value,
     /// The motionlake version that wrote it.
@@ -66,6 +71,11 @@ impl ModelCard {
         }
         if let Some(t) = self.temperature.filter(|t| !(t.is_finite() && *t > 0.0)) {
             return Err(ModelError::new(format!("the model's temperature {t} is not a positive number")));
+        }
+        if let Some(m) = &self.min_seconds {
+            if m.len() != self.labels.len() || m.iter().any(|s| !(s.is_finite() && *s > 0.0 && *s <= 3600.0)) {
+                return Err(ModelError::new(format!("the model's minimum durations ({} values) must be one positive number of seconds per label ({})", m.len(), self.labels.len())));
+            }
         }
         if self.receptive_field != self.architecture.receptive_field() {
             return Err(ModelError::new(format!("receptive field {} does not match the architecture's {}", self.receptive_field, self.architecture.receptive_field())));

@@ -115,8 +115,14 @@ pub struct CrossResult {
     pub train_accuracy: f64,
     /// The test takes' metrics, in their own frames, segments by arg-max.
     pub test: Metrics,
-    /// The same with segments decoded by Viterbi ([`crate::segments::decode`]).
+    /// The same with segments decoded by Viterbi ([`crate::segments::decode`]), every class at
+    /// least [`DEFAULT_MIN_SECONDS`].
     pub decoded: Metrics,
+    /// Viterbi with each class's minimum learned from the training side's labels
+    /// ([`train::learned_min_seconds`]; the default minimum where the recipe has no time base).
+    pub learned: Metrics,
+    /// Those minimum durations, seconds per class.
+    pub learned_min_seconds: Vec<f64>,
     /// Expected calibration error of the arg-max's probability on the test frames, % (15 bins).
     pub ece: f64,
     /// Seconds of training.
@@ -171,7 +177,8 @@ pub fn run(
                     let options = TrainOptions { balance, augment, eval_every: s.options.epochs, ..s.options.clone() };
                     let cell = format!("{} {} {} {}", map.name, recipe.name, split.name, spec.name);
                     let (net, reports) = train::train(architecture, &tr, &[], &options, |r| on_epoch(&cell, r.epoch)).map_err(|e| ModelError::new(format!("{cell}: {e}")))?;
-                    let scored = score(&net, &te, map, &rates)?;
+                    let learned = train::learned_min_seconds(&tr, map.classes.len(), recipe.frame_rate).unwrap_or_else(|| vec![DEFAULT_MIN_SECONDS; map.classes.len()]);
+                    let scored = score(&net, &te, map, &rates, &learned)?;
                     let last = reports.last();
                     out.push(CrossResult {
                         split: split.name.clone(),
@@ -184,6 +191,8 @@ pub fn run(
                         train_accuracy: last.map_or(0.0, |r| r.train_accuracy),
                         test: scored.argmax,
                         decoded: scored.viterbi,
+                        learned: scored.learned,
+                        learned_min_seconds: learned,
                         ece: scored.ece,
                         seconds: last.map_or(0.0, |r| r.seconds),
                     });
@@ -198,20 +207,23 @@ pub fn run(
 struct Scored {
     argmax: Metrics,
     viterbi: Metrics,
+    learned: Metrics,
     ece: f64,
 }
 
-/// The test takes' metrics by arg-max and by Viterbi, and the calibration error.
-fn score(net: &super::Model, test: &[&Example], map: &LabelMap, rates: &HashMap<String, f64>) -> Result<Scored, ModelError> {
+/// The test takes' metrics by arg-max, by Viterbi and by Viterbi with `learned` minimum
+/// durations, and the calibration error.
+fn score(net: &super::Model, test: &[&Example], map: &LabelMap, rates: &HashMap<String, f64>, learned: &[f64]) -> Result<Scored, ModelError> {
     use rayon::prelude::*;
     let c = map.classes.len();
-    let per_take: Vec<(TakeFrames, TakeFrames, Vec<(f32, bool)>)> = test
+    let per_take: Vec<(TakeFrames, TakeFrames, TakeFrames, Vec<(f32, bool)>)> = test
         .par_iter()
         .map(|ex| {
             let p = train::native_probabilities(net, ex)?;
             let argmax = crate::segments::argmax_per_frame(&p, c);
             let fps = rates.get(&ex.sequence_id).copied().unwrap_or(30.0);
             let viterbi = Grammar::steps(&map.classes, DEFAULT_MIN_SECONDS, fps).decode(&p);
+            let with_learned = Grammar::steps_with(&map.classes, learned, fps).decode(&p);
             let confidence: Vec<(f32, bool)> = ex
                 .native_targets
                 .iter()
@@ -220,16 +232,22 @@ fn score(net: &super::Model, test: &[&Example], map: &LabelMap, rates: &HashMap<
                 .filter(|(_, (&t, _))| t >= 0)
                 .map(|(f, (&t, &a))| (p[f * c + a], t as usize == a))
                 .collect();
-            Ok((train::take_frames(ex, argmax), train::take_frames(ex, viterbi), confidence))
+            Ok((train::take_frames(ex, argmax), train::take_frames(ex, viterbi), train::take_frames(ex, with_learned), confidence))
         })
         .collect::<Result<_, ModelError>>()?;
-    let (mut a, mut v, mut conf) = (Vec::new(), Vec::new(), Vec::new());
-    for (x, y, z) in per_take {
+    let (mut a, mut v, mut l, mut conf) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for (x, y, w, z) in per_take {
         a.push(x);
         v.push(y);
+        l.push(w);
         conf.extend(z);
     }
-    Ok(Scored { argmax: evaluate(&a, &map.classes), viterbi: evaluate(&v, &map.classes), ece: super::calibrate::expected_calibration_error(&conf, 15) })
+    Ok(Scored {
+        argmax: evaluate(&a, &map.classes),
+        viterbi: evaluate(&v, &map.classes),
+        learned: evaluate(&l, &map.classes),
+        ece: super::calibrate::expected_calibration_error(&conf, 15),
+    })
 }
 
 /// The training and test examples of a split; each side must have takes.
@@ -255,12 +273,12 @@ pub fn markdown(results: &[CrossResult], preamble: &str) -> String {
     maps.dedup();
     for map in maps {
         out.push_str(&format!(
-            "\n## {map}\n\nSegments by arg-max, then by Viterbi (minimum {DEFAULT_MIN_SECONDS} s, step grammar); ECE of the arg-max's probability (15 bins).\n\n| split (train > test) | recipe | network | train takes | test takes | train acc. | test acc. | Edit | F1@10 | F1@25 | F1@50 | Viterbi Edit | Viterbi F1@50 | ECE | s |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
+            "\n## {map}\n\nSegments by arg-max, then by Viterbi (minimum {DEFAULT_MIN_SECONDS} s, step grammar), then by Viterbi with each class's minimum learned from the training side's labels; ECE of the arg-max's probability (15 bins).\n\n| split (train > test) | recipe | network | train takes | test takes | train acc. | test acc. | Edit | F1@10 | F1@25 | F1@50 | Viterbi Edit | Viterbi F1@50 | learned Edit | learned F1@50 | ECE | s |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n"
         ));
         for r in results.iter().filter(|r| r.label_map == map) {
             let f = |i: usize| r.test.all.f1.get(i).copied().unwrap_or(0.0);
             out.push_str(&format!(
-                "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} |\n",
+                "| {} | {} | {} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} |\n",
                 r.split.replace('>', " > "),
                 r.recipe,
                 r.network,
@@ -274,6 +292,8 @@ pub fn markdown(results: &[CrossResult], preamble: &str) -> String {
                 f(2),
                 r.decoded.all.edit,
                 r.decoded.all.f1.get(2).copied().unwrap_or(0.0),
+                r.learned.all.edit,
+                r.learned.all.f1.get(2).copied().unwrap_or(0.0),
                 r.ece,
                 r.seconds
             ));

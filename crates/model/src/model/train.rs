@@ -605,6 +605,16 @@ pub fn describe(examples: &[&Example]) -> BTreeMap<&'static str, serde_json::Val
     BTreeMap::from([("takes", examples.len().into()), ("frames", frames.into()), ("scored_frames", scored.into())])
 }
 
+/// The Viterbi decoder's minimum duration per class (seconds), learned from the labels of
+/// `examples` on the model's time base at `frame_rate`
+/// ([`crate::segments::decode::learned_min_seconds`]); `None` without a time base, whose takes
+/// each run at their own rate.
+pub fn learned_min_seconds(examples: &[&Example], classes: usize, frame_rate: Option<f64>) -> Option<Vec<f64>> {
+    let rate = frame_rate.filter(|r| r.is_finite() && *r > 0.0)?;
+    let durations = crate::segments::decode::class_durations(examples.iter().map(|e| e.targets.as_slice()), classes, rate);
+    Some(crate::segments::decode::learned_min_seconds(&durations))
+}
+
 /// The card of a network trained on images made with `image`, classes from `map`.
 pub fn model_card(net: &Model, map: &LabelMap, image: &ImageSettings, training: serde_json::Value) -> super::ModelCard {
     super::ModelCard {
@@ -620,6 +630,7 @@ pub fn model_card(net: &Model, map: &LabelMap, image: &ImageSettings, training: 
         dataset_ranges: image.dataset_ranges,
         frame_rate: image.frame_rate,
         temperature: None,
+        min_seconds: None,
         training,
         motionlake_version: env!("CARGO_PKG_VERSION").to_string(),
     }

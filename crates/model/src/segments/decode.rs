@@ -45,6 +45,19 @@ pub const DEFAULT_DECODER: Decoder = Decoder::Viterbi;
 /// (about 0.25 s) keep well above it, a flicker of a frame or two does not reach it.
 pub const DEFAULT_MIN_SECONDS: f64 = 0.1;
 
+/// Learned minimum durations ([`learned_min_seconds`]): this fraction of a class's short
+/// segments (its [`LEARNED_PERCENTILE`]th percentile duration) in the training labels.
+pub const LEARNED_FRACTION: f64 = 0.5;
+
+/// See [`LEARNED_FRACTION`].
+pub const LEARNED_PERCENTILE: f64 = 10.0;
+
+/// A learned minimum never exceeds this many seconds, however long a class's segments are.
+pub const MAX_LEARNED_SECONDS: f64 = 1.0;
+
+/// Fewer complete segments of a class than this, and its minimum stays [`DEFAULT_MIN_SECONDS`].
+pub const MIN_LEARNING_SEGMENTS: usize = 5;
+
 /// Chain states per class are capped here, bounding memory whatever the rate: a take costs
 /// 2 bytes per frame and state (a 65,536-frame take at 120 fps, 10 classes: 16 MB).
 const MAX_CHAIN: usize = 64;
@@ -76,15 +89,68 @@ fn is_step(name: &str) -> bool {
     name.ends_with("step") && side(name).is_some()
 }
 
+/// The durations, in seconds, of every complete segment of each class in per-frame `targets`
+/// (class indices, negative = unlabelled) at `fps`: runs cut by a take's ends or by unlabelled
+/// frames are left out, since their length is not the segment's.
+pub fn class_durations<'a>(targets: impl IntoIterator<Item = &'a [i32]>, classes: usize, fps: f64) -> Vec<Vec<f64>> {
+    let mut out = vec![Vec::new(); classes];
+    for t in targets {
+        let mut start = 0;
+        while start < t.len() {
+            let mut end = start + 1;
+            while end < t.len() && t[end] == t[start] {
+                end += 1;
+            }
+            let cut = start == 0 || end == t.len() || t[start - 1] < 0 || t[end] < 0;
+            if let (false, Ok(k)) = (cut, usize::try_from(t[start])) {
+                if let Some(d) = out.get_mut(k) {
+                    d.push((end - start) as f64 / fps);
+                }
+            }
+            start = end;
+        }
+    }
+    out
+}
+
+/// Per-class minimum durations from the training labels' [`class_durations`]: half a class's
+/// 10th-percentile duration, between [`DEFAULT_MIN_SECONDS`] and [`MAX_LEARNED_SECONDS`], so
+/// that a decoded segment is never much shorter than the short ones a labeller writes; a class
+/// with fewer than [`MIN_LEARNING_SEGMENTS`] complete segments keeps the default.
+pub fn learned_min_seconds(durations: &[Vec<f64>]) -> Vec<f64> {
+    durations
+        .iter()
+        .map(|d| {
+            let mut d: Vec<f64> = d.iter().copied().filter(|x| x.is_finite() && *x > 0.0).collect();
+            if d.len() < MIN_LEARNING_SEGMENTS {
+                return DEFAULT_MIN_SECONDS;
+            }
+            d.sort_by(f64::total_cmp);
+            let i = ((LEARNED_PERCENTILE / 100.0) * (d.len() - 1) as f64).round() as usize;
+            (LEARNED_FRACTION * d[i.min(d.len() - 1)]).clamp(DEFAULT_MIN_SECONDS, MAX_LEARNED_SECONDS)
+        })
+        .collect()
+}
+
 impl Grammar {
     /// The step grammar over `names` (a label map's classes, in order), every class lasting at
     /// least `min_seconds` at `fps` (at least one frame).
     pub fn steps(names: &[String], min_seconds: f64, fps: f64) -> Grammar {
+        Grammar::steps_with(names, &vec![min_seconds; names.len()], fps)
+    }
+
+    /// [`Grammar::steps`] with a minimum per class (`min_seconds[k]` for `names[k]`; a class
+    /// without one gets [`DEFAULT_MIN_SECONDS`]).
+    pub fn steps_with(names: &[String], min_seconds: &[f64], fps: f64) -> Grammar {
         let c = names.len();
-        let frames = (min_seconds * fps).round();
         // Back-pointers are u16: every class's chain fits in 65,535 states together.
         let cap = MAX_CHAIN.min(usize::from(u16::MAX) / c.max(1)).max(1);
-        let min = if frames.is_finite() && frames >= 1.0 { (frames as usize).min(cap) } else { 1 };
+        let min_frames: Vec<usize> = (0..c)
+            .map(|k| {
+                let frames = (min_seconds.get(k).copied().unwrap_or(DEFAULT_MIN_SECONDS) * fps).round();
+                if frames.is_finite() && frames >= 1.0 { (frames as usize).min(cap) } else { 1 }
+            })
+            .collect();
         let none = names.iter().position(|n| n == "none");
         let mut allowed = vec![true; c * c];
         for (a, from) in names.iter().enumerate() {
@@ -103,7 +169,7 @@ impl Grammar {
                 allowed[a * c + b] = ok;
             }
         }
-        Grammar { classes: c, min_frames: vec![min; c], allowed }
+        Grammar { classes: c, min_frames, allowed }
     }
 
     /// The minimum frames of each class.
@@ -193,6 +259,25 @@ impl Grammar {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn minimum_durations_are_learned_from_complete_segments() {
+        // Take 1: a cut run of 0, then 1 ×2, 0 ×4, 1 ×2, 0 ×6, and a cut run of 1.
+        let a = [0, 0, 1, 1, 0, 0, 0, 0, 1, 1, 0, 0, 0, 0, 0, 0, 1];
+        // Take 2: runs next to unlabelled frames are cut too.
+        let b = [-1, 1, 1, 1, 0, 0, 0, 1, 1, 1, 1, -1];
+        let d = class_durations([&a[..], &b[..]], 3, 10.0);
+        assert_eq!(d, vec![vec![0.4, 0.6, 0.3], vec![0.2, 0.2], vec![]]);
+        // Too few segments keep the default; enough give half the 10th percentile.
+        assert_eq!(learned_min_seconds(&d), vec![DEFAULT_MIN_SECONDS; 3]);
+        let steps: Vec<f64> = (0..20).map(|i| 0.4 + 0.02 * i as f64).collect();
+        let long = vec![5.0; 10];
+        let short = vec![0.05; 10];
+        assert_eq!(learned_min_seconds(&[steps, long, short]), vec![0.5 * (0.4 + 0.02 * 2.0), MAX_LEARNED_SECONDS, DEFAULT_MIN_SECONDS]);
+        // The grammar takes them per class, in frames at the take's rate.
+        let g = Grammar::steps_with(&names(&["none", "left_step", "right_step"]), &[0.1, 0.22, 0.5], 30.0);
+        assert_eq!(g.min_frames(), [3, 7, 15]);
+    }
 
     fn names(list: &[&str]) -> Vec<String> {
         list.iter().map(|s| s.to_string()).collect()

@@ -130,7 +130,8 @@ pub struct SegmentConfig {
     #[serde(default)]
     pub decode: Option<Decoder>,
 
-    /// Viterbi's minimum duration of every primitive, in seconds [default: 0.1].
+    /// Viterbi's minimum duration of every primitive, in seconds [default: the model's, learned
+    /// per primitive from its training labels; 0.1 for models trained before].
     #[arg(long, value_name = "SECONDS")]
     #[serde(default)]
     pub min_duration: Option<f64>,
@@ -167,8 +168,8 @@ pub struct SegmentOptions {
     pub run_id: Option<String>,
     /// How probabilities become segments.
     pub decoder: Decoder,
-    /// [`Decoder::Viterbi`]'s minimum duration in seconds ([`decode::DEFAULT_MIN_SECONDS`] when
-    /// `None`).
+    /// [`Decoder::Viterbi`]'s minimum duration of every class, in seconds; `None`: the model
+    /// card's per-class minimums, or [`decode::DEFAULT_MIN_SECONDS`] for a card without them.
     pub min_seconds: Option<f64>,
 }
 
@@ -327,7 +328,13 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
     summary.replaced_segments = writer.replaced_segments;
     let labels = model.card().labels.clone();
     let classes = labels.len();
-    let (decoder, min_seconds) = (options.decoder, options.min_seconds.unwrap_or(decode::DEFAULT_MIN_SECONDS));
+    // A minimum given for the run holds for every class; else the model's learned ones.
+    let min_seconds: Vec<f64> = match (options.min_seconds, &model.card().min_seconds) {
+        (Some(m), _) => vec![m; classes],
+        (None, Some(learned)) => learned.clone(),
+        (None, None) => vec![decode::DEFAULT_MIN_SECONDS; classes],
+    };
+    let (decoder, min_seconds) = (options.decoder, &min_seconds);
     let temperature = model.card().temperature;
     let mut group: Vec<&(String, f64, usize, String)> = Vec::new();
     let mut group_frames = 0;
@@ -378,7 +385,7 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
                         let segments = match decoder {
                             Decoder::Argmax => segments_from_probabilities(&probabilities, classes),
                             Decoder::Viterbi => {
-                                let path = Grammar::steps(labels, min_seconds, *fps).decode(&probabilities);
+                                let path = Grammar::steps_with(labels, min_seconds, *fps).decode(&probabilities);
                                 segments_of_path(&probabilities, classes, &path)
                             }
                         };
