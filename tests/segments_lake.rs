@@ -288,7 +288,12 @@ fn the_shipped_sample_model_segments_sample_data() {
     let card = model.card();
     assert_eq!((card.label_map.as_str(), card.architecture.width, card.receptive_field), ("mixed-10", 3, 243));
     assert_eq!(card.labels, LabelMap::builtin("mixed-10").unwrap().classes);
-    assert_eq!(card.training["label_source"], "auto:contact-v1");
+    assert_eq!(card.training["label_source"], "auto:contact-v2");
+    // Minimum durations learned from its labels: its plain steps' are above the 0.1 s default.
+    let mins = card.min_seconds.clone().expect("the shipped model carries learned minimum durations");
+    assert_eq!(mins.len(), card.labels.len());
+    let of = |name: &str| mins[card.labels.iter().position(|l| l == name).unwrap()];
+    assert!(of("left_step") > 0.15 && of("right_step") > 0.15 && of("none") >= 0.1, "{mins:?}");
     assert!(card.training["cross_validation"]["accuracy"].as_f64().unwrap() > 50.0, "{}", card.training);
 
     let cmu = common::sample_data().join("cmu");
