@@ -356,25 +356,39 @@ fn viterbi_segments_obey_the_step_grammar_and_the_minimum_duration() {
     assert!(decoded < argmax.segments, "Viterbi {decoded} segments, arg-max {}", argmax.segments);
 
     // A model whose card carries a minimum per class decodes with them, unless the run gives one.
-    let step_min = |p: &str| if p.ends_with("step") { 0.3 } else { 0.1 };
+    // 0.6 s for steps is more than most steps here last (0.45-0.6 s), so the 0.1 s decoding above
+    // has inner steps under it and the per-class one must not.
+    let step_min = |p: &str| if p.ends_with("step") { 0.6 } else { 0.1 };
+    let short_inner_steps = |segs: &std::collections::BTreeMap<String, Vec<motionlake::labels::Segment>>| -> (usize, usize) {
+        let (mut inner, mut short) = (0, 0);
+        for take in read::sequences(&lake).unwrap().into_iter().filter(|t| t.ok && t.frame_count > 0) {
+            let list = &segs[&take.sequence_id];
+            for seg in list.iter().skip(1).take(list.len().saturating_sub(2)) {
+                let min = (step_min(&seg.primitive) * take.fps).round() as usize;
+                if step(&seg.primitive) {
+                    inner += 1;
+                    short += usize::from(seg.end - seg.start < min);
+                }
+            }
+        }
+        (inner, short)
+    };
+    let (inner, short) = short_inner_steps(&segs);
+    assert!(inner > 5 && short > 0, "the 0.1 s decoding: {inner} inner steps, {short} under 0.6 s");
     let per_class = train_model_with(&lake, &tmp.path().join("per-class.onnx"), 3, 5, |classes| Some(classes.iter().map(|c| step_min(c)).collect()));
     let model = SegmentModel::load(&per_class, Some(&lib), 1).unwrap();
     let id = model.card().model_id.clone();
     let learned = SegmentOptions { decoder: Decoder::Viterbi, ..SegmentOptions::default() };
     let s = segment_lake(&lake, &model, &learned, &ProgressBar::hidden()).unwrap();
-    let segs = motionlake::labels::table::read_source(&lake, &SourceRef::in_table("segments", id)).unwrap();
-    let (mut short_steps, mut inner_steps) = (0, 0);
+    let per_class_segs = motionlake::labels::table::read_source(&lake, &SourceRef::in_table("segments", id)).unwrap();
     for take in read::sequences(&lake).unwrap().into_iter().filter(|t| t.ok && t.frame_count > 0) {
-        let list = &segs[&take.sequence_id];
-        for seg in &list[1..list.len().saturating_sub(1)] {
+        let list = &per_class_segs[&take.sequence_id];
+        for seg in list.iter().skip(1).take(list.len().saturating_sub(2)) {
             let min = (step_min(&seg.primitive) * take.fps).round() as usize;
             assert!(seg.end - seg.start >= min, "{}: {} lasts {} frames, under its {min}", take.source_path, seg.primitive, seg.end - seg.start);
-            if step(&seg.primitive) {
-                inner_steps += 1;
-                short_steps += usize::from(seg.end - seg.start < (0.3 * take.fps).round() as usize);
-            }
         }
     }
-    assert!(inner_steps > 5 && short_steps == 0, "{inner_steps} inner steps, {short_steps} short");
-    assert!(s.segments < decoded, "longer minimums make fewer segments: {} vs {decoded}", s.segments);
+    let (inner, short) = short_inner_steps(&per_class_segs);
+    assert!(inner > 0 && short == 0, "the card's minimums: {inner} inner steps, {short} under 0.6 s");
+    assert!(s.segments <= decoded, "longer minimums never make more segments: {} vs {decoded}", s.segments);
 }
