@@ -357,14 +357,18 @@ fn viterbi_segments_obey_the_step_grammar_and_the_minimum_duration() {
 
     // A model whose card carries a minimum per class decodes with them, unless the run gives one.
     // 0.6 s for steps is more than most steps here last (0.45-0.6 s), so the 0.1 s decoding above
-    // has inner steps under it and the per-class one must not.
+    // has inner steps under it and the per-class one must not. A minimum is at most the
+    // decoder's chain cap in frames (64: 0.53 s at CMU's 120 fps).
     let step_min = |p: &str| if p.ends_with("step") { 0.6 } else { 0.1 };
+    // `MAX_CHAIN` in crates/model/src/segments/decode.rs.
+    const CHAIN_CAP: usize = 64;
+    let min_frames = |p: &str, fps: f64| ((step_min(p) * fps).round() as usize).min(CHAIN_CAP);
     let short_inner_steps = |segs: &std::collections::BTreeMap<String, Vec<motionlake::labels::Segment>>| -> (usize, usize) {
         let (mut inner, mut short) = (0, 0);
         for take in read::sequences(&lake).unwrap().into_iter().filter(|t| t.ok && t.frame_count > 0) {
             let list = &segs[&take.sequence_id];
             for seg in list.iter().skip(1).take(list.len().saturating_sub(2)) {
-                let min = (step_min(&seg.primitive) * take.fps).round() as usize;
+                let min = min_frames(&seg.primitive, take.fps);
                 if step(&seg.primitive) {
                     inner += 1;
                     short += usize::from(seg.end - seg.start < min);
@@ -384,7 +388,7 @@ fn viterbi_segments_obey_the_step_grammar_and_the_minimum_duration() {
     for take in read::sequences(&lake).unwrap().into_iter().filter(|t| t.ok && t.frame_count > 0) {
         let list = &per_class_segs[&take.sequence_id];
         for seg in list.iter().skip(1).take(list.len().saturating_sub(2)) {
-            let min = (step_min(&seg.primitive) * take.fps).round() as usize;
+            let min = min_frames(&seg.primitive, take.fps);
             assert!(seg.end - seg.start >= min, "{}: {} lasts {} frames, under its {min}", take.source_path, seg.primitive, seg.end - seg.start);
         }
     }
