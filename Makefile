@@ -92,7 +92,7 @@ run: setup build
 	@echo "the auto-labels' and the model's strips; correct segments there and download them as a labels CSV."
 	@echo "out/16_27.png: a CMU walk with a 90° turn, its auto-labels and the model's segments under it;"
 	@echo "out/confusion.png: the model against the auto-labels (these are its own training takes; held out"
-	@echo "by take it scores 62 % frame accuracy, see docs/model.md)."
+	@echo "by take it scores 68 % frame accuracy, see docs/model.md)."
 	@echo "out/graph/: the motion graph of the model's segments (graph.svg, graph.json, segments.csv), the"
 	@echo "cut clips (mg/) and a DFKI Morphable Graphs package (motion_graph.zip); tables graph_nodes,"
 	@echo "graph_edges and graph_clips are in the lake. $(LAKE)/report.html is the run's report (open it in a browser)."
