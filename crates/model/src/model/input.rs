@@ -9,6 +9,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use super::ops::{normal, uniform};
 use super::ModelError;
 use crate::features::timebase::mirrorable;
 use crate::features::{mirrored, motion_image, CanonicalPositions, MotionImage, Resampler, Scaling, TimeBase};
@@ -115,18 +116,6 @@ impl Draw {
     }
 }
 
-/// Uniform in [0, 1).
-fn uniform(rng: &mut SplitMix64) -> f64 {
-    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// A standard normal value (Box–Muller).
-fn gaussian(rng: &mut SplitMix64) -> f64 {
-    let u = 1.0 - uniform(rng); // (0, 1]
-    let v = uniform(rng);
-    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-}
-
 /// A take as indexed: what every input of it is made from.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TakeSource {
@@ -161,7 +150,7 @@ pub fn image_on(positions: &CanonicalPositions, scaling: &Scaling, time: &TimeBa
     if draw.noise > 0.0 {
         let sigma = draw.noise * f64::from(if p.leg_length > 0.0 { p.leg_length } else { 1.0 });
         for v in &mut p.xyz {
-            *v += (sigma * gaussian(rng)) as f32;
+            *v += (sigma * normal(rng)) as f32;
         }
     }
     motion_image(&p, scaling, resampler).map(|(image, _)| image).map_err(|e| ModelError::new(e.to_string()))
@@ -213,7 +202,7 @@ mod tests {
     #[test]
     fn gaussian_noise_has_unit_variance() {
         let mut rng = SplitMix64::new(3);
-        let v: Vec<f64> = (0..20_000).map(|_| gaussian(&mut rng)).collect();
+        let v: Vec<f64> = (0..20_000).map(|_| normal(&mut rng)).collect();
         let mean = v.iter().sum::<f64>() / v.len() as f64;
         let var = v.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / v.len() as f64;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "mean {mean} var {var}");

@@ -20,7 +20,7 @@
 //! Internally the per-frame state (gates, cells, hidden states) is frame-major, `[frames][·]`, so
 //! that each step of the recurrence reads and writes contiguous memory.
 
-use super::ops::Real;
+use super::ops::{normal, uniform, Real};
 use motionlake_random::SplitMix64;
 
 /// Gates per direction (i, o, f, c).
@@ -69,17 +69,6 @@ fn sigmoid<R: Real>(x: R) -> R {
     }
 }
 
-/// Uniform in [0, 1), from the top 53 bits.
-fn unit(rng: &mut SplitMix64) -> f64 {
-    (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-}
-
-/// A standard normal (Box–Muller; `1 − u` keeps the logarithm's argument in (0, 1]).
-fn normal(rng: &mut SplitMix64) -> f64 {
-    let u1 = 1.0 - unit(rng);
-    let u2 = unit(rng);
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
 
 /// A random `n × n` orthogonal matrix, row-major: Gram–Schmidt on Gaussian rows.
 fn orthogonal(n: usize, rng: &mut SplitMix64) -> Vec<f64> {
@@ -126,7 +115,7 @@ impl<R: Real> BiLstm<R> {
         let mut lstm = BiLstm::zeros(inputs, hidden);
         let limit = (6.0 / (inputs + GATES * hidden).max(1) as f64).sqrt();
         for w in &mut lstm.w {
-            *w = R::from_f64((2.0 * unit(rng) - 1.0) * limit);
+            *w = R::from_f64((2.0 * uniform(rng) - 1.0) * limit);
         }
         for block in lstm.r.chunks_exact_mut(hidden * hidden) {
             for (dst, q) in block.iter_mut().zip(orthogonal(hidden, rng)) {
@@ -420,14 +409,14 @@ mod tests {
         let mut l = BiLstm::<f64>::zeros(inputs, hidden);
         for p in l.parameters_mut() {
             for v in p.iter_mut() {
-                *v = (2.0 * unit(rng) - 1.0) * scale;
+                *v = (2.0 * uniform(rng) - 1.0) * scale;
             }
         }
         l
     }
 
     fn random_vec(n: usize, rng: &mut SplitMix64) -> Vec<f64> {
-        (0..n).map(|_| 2.0 * unit(rng) - 1.0).collect()
+        (0..n).map(|_| 2.0 * uniform(rng) - 1.0).collect()
     }
 
     /// The equations, written out per gate with plain loops: returns y as [2h][frames].

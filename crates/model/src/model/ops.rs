@@ -313,6 +313,13 @@ pub fn uniform(rng: &mut SplitMix64) -> f64 {
     (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64
 }
 
+/// A standard normal draw (Box–Muller; `1 − u` keeps the logarithm's argument in (0, 1]).
+pub fn normal(rng: &mut SplitMix64) -> f64 {
+    let u1 = 1.0 - uniform(rng);
+    let u2 = uniform(rng);
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
 /// Checks targets: one per frame, each a class or [`IGNORE_TARGET`].
 pub fn check_targets(targets: &Targets, frames: usize, classes: usize) -> Result<(), ModelError> {
     if targets.len() != frames || targets.iter().any(|&t| t != IGNORE_TARGET && !(0..classes as i32).contains(&t)) {
