@@ -71,13 +71,16 @@ fn written_files_match_their_schema_files() {
                 let root = path.split('.').next().unwrap();
                 let type_name = &schema.columns.iter().find(|c| c.name == root).unwrap().type_name;
                 let codec = chunk.compression();
-                // The image bytes are LZ4 (a quarter of indexing time under zstd); all else zstd.
+                // The image bytes are stored raw and floats in LZ4 (issue 17: compressing them was
+                // the largest cost of indexing); all else zstd.
                 if type_name == "binary" {
+                    assert_eq!(codec, parquet::basic::Compression::UNCOMPRESSED, "{table}.{path}");
+                } else if type_name.contains("float") {
                     assert_eq!(codec, parquet::basic::Compression::LZ4_RAW, "{table}.{path}");
                 } else {
                     assert!(matches!(codec, parquet::basic::Compression::ZSTD(_)), "{table}.{path} is {codec:?}, not zstd");
                 }
-                // Floats are split into byte streams (smaller and faster under zstd).
+                // Floats are split into byte streams (the exponent bytes then compress).
                 let split = chunk.encodings().any(|e| e == parquet::basic::Encoding::BYTE_STREAM_SPLIT);
                 assert_eq!(split, type_name.contains("float"), "{table}.{path} ({type_name}): encodings {:?}", chunk.encodings().collect::<Vec<_>>());
             }

@@ -41,13 +41,22 @@ const SNIFF_BYTES: usize = 4096;
 const MAX_CHANNELS_PER_JOINT: u64 = 64;
 
 /// Rejects a file with a line longer than `max` bytes, naming the line (one pass, before parsing).
+///
+/// A text no longer than `max` has no such line, and that is every ordinary file: the byte-by-byte
+/// scan this replaces was 8 % of `index`. Longer texts are scanned with `memchr`.
 fn check_line_lengths(text: &[u8], max: u64) -> Result<(), DecodeError> {
+    if text.len() as u64 <= max {
+        return Ok(());
+    }
     let mut line = 1;
-    for chunk in text.split(|&b| b == b'\n') {
-        if chunk.len() as u64 > max {
-            return Err(DecodeError::at_line(ErrorKind::Limit, line, format!("line is {} bytes, over the limit of {max} (max_line_bytes)", chunk.len())));
+    let mut start = 0;
+    for end in memchr::memchr_iter(b'\n', text).chain(std::iter::once(text.len())) {
+        let length = (end - start) as u64;
+        if length > max {
+            return Err(DecodeError::at_line(ErrorKind::Limit, line, format!("line is {length} bytes, over the limit of {max} (max_line_bytes)")));
         }
         line += 1;
+        start = end + 1;
     }
     Ok(())
 }
@@ -481,6 +490,10 @@ fn parse_motion(
     let mut rotations = Vec::with_capacity(frames * joints);
     let stride = layout.channel_count;
     let mut frame = vec![0.0f32; stride];
+    let rotations_per_frame = layout.rotation_channels.len();
+    let mut half_angles = vec![0.0f32; rotations_per_frame];
+    let mut sines = vec![0.0f32; rotations_per_frame];
+    let mut cosines = vec![0.0f32; rotations_per_frame];
     let b = lexer.bytes;
     let mut i = lexer.pos;
     'frames: for f in 0..frames {
@@ -524,6 +537,10 @@ fn parse_motion(
                 }
             }
         }
+        for (half, &(v, _)) in half_angles.iter_mut().zip(&layout.rotation_channels) {
+            *half = frame[v as usize] * (std::f32::consts::PI / 360.0);
+        }
+        sin_cos_all(&half_angles, &mut sines, &mut cosines);
         for j in 0..joints {
             let mut t = offsets[j];
             for (axis, slot) in layout.position[j].iter().enumerate() {
@@ -533,8 +550,8 @@ fn parse_motion(
             }
             let (start, end) = layout.rotation_span[j];
             let mut q = Quat::IDENTITY;
-            for &(v, axis) in &layout.rotation_channels[start as usize..end as usize] {
-                q *= axis_rotation(axis, frame[v as usize]);
+            for k in start as usize..end as usize {
+                q = then_about(q, layout.rotation_channels[k].1, sines[k], cosines[k]);
             }
             translations.push(t);
             rotations.push(q);
@@ -720,13 +737,10 @@ fn parse_number(b: &[u8], start: usize) -> Option<(f32, usize)> {
 /// sin and cos of `x` radians, within 2e-7 of the exact values for |x| < 1e5.
 ///
 /// libm's `sinf` and `cosf` dominate decoding time otherwise; this is a reduction (in f64) to
-/// [-π/4, π/4] and two minimax polynomials.
-#[inline]
-fn sin_cos(x: f32) -> (f32, f32) {
-    if !(x.abs() < 1.0e5) {
-        return x.sin_cos();
-    }
-    // Reduce in f64: exact enough for any angle a file can hold, and still branch-free.
+/// [-π/4, π/4] and two minimax polynomials. The quadrant is applied by selects, not a branch: the
+/// quadrant of a joint angle is as good as random, and a `match` on it mispredicted often.
+#[inline(always)]
+fn sin_cos_in_range(x: f32) -> (f32, f32) {
     let scaled = x * std::f32::consts::FRAC_2_PI;
     // A truncating cast rounds without a libm call (`f32::round` is one on baseline x86-64).
     let k = (scaled + if scaled >= 0.0 { 0.5 } else { -0.5 }) as i32;
@@ -734,22 +748,47 @@ fn sin_cos(x: f32) -> (f32, f32) {
     let r2 = r * r;
     let s = r + r * r2 * (-1.666_665_5e-1 + r2 * (8.332_161e-3 + r2 * -1.951_529_6e-4));
     let c = 1.0 - 0.5 * r2 + r2 * r2 * (4.166_664_6e-2 + r2 * (-1.388_731_6e-3 + r2 * 2.443_315_7e-5));
-    match k & 3 {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
+    // Quadrants 0..3 give (s, c), (c, -s), (-s, -c), (-c, s).
+    let (s1, c1) = if k & 1 != 0 { (c, s) } else { (s, c) };
+    (if k & 2 != 0 { -s1 } else { s1 }, if k.wrapping_add(1) & 2 != 0 { -c1 } else { c1 })
+}
+
+/// sin and cos of `x` radians ([`sin_cos_in_range`], and the standard library beyond |x| < 1e5).
+#[cfg(test)]
+fn sin_cos(x: f32) -> (f32, f32) {
+    if !(x.abs() < 1.0e5) {
+        return x.sin_cos();
+    }
+    sin_cos_in_range(x)
+}
+
+/// sin and cos of every angle in `x` (radians), as [`sin_cos`] gives them one at a time: a frame's
+/// rotation channels in one branch-free loop, then the rare angle out of range again.
+fn sin_cos_all(x: &[f32], sines: &mut [f32], cosines: &mut [f32]) {
+    let mut wild = false;
+    for ((&x, s), c) in x.iter().zip(sines.iter_mut()).zip(cosines.iter_mut()) {
+        (*s, *c) = sin_cos_in_range(x);
+        wild |= !(x.abs() < 1.0e5);
+    }
+    if wild {
+        for ((&x, s), c) in x.iter().zip(sines).zip(cosines) {
+            if !(x.abs() < 1.0e5) {
+                (*s, *c) = x.sin_cos();
+            }
+        }
     }
 }
 
-/// The rotation of `degrees` about one axis, as a quaternion.
-#[inline]
-fn axis_rotation(axis: u8, degrees: f32) -> Quat {
-    let (s, c) = sin_cos(degrees * (std::f32::consts::PI / 360.0));
+/// `q` followed by a rotation about one axis (0 = x, 1 = y, 2 = z) whose half-angle has sine `s`
+/// and cosine `c`: `q * (s·axis + c)`, with the zero terms of the general product left out. The
+/// terms kept are the general product's, so the result is the same.
+#[inline(always)]
+fn then_about(q: Quat, axis: u8, s: f32, c: f32) -> Quat {
+    let [x, y, z, w] = q.to_array();
     match axis {
-        0 => Quat::from_xyzw(s, 0.0, 0.0, c),
-        1 => Quat::from_xyzw(0.0, s, 0.0, c),
-        _ => Quat::from_xyzw(0.0, 0.0, s, c),
+        0 => Quat::from_xyzw(x * c + w * s, y * c + z * s, z * c - y * s, w * c - x * s),
+        1 => Quat::from_xyzw(x * c - z * s, y * c + w * s, z * c + x * s, w * c - y * s),
+        _ => Quat::from_xyzw(x * c + y * s, y * c - x * s, z * c + w * s, w * c - z * s),
     }
 }
 
@@ -795,6 +834,37 @@ mod tests {
             let buf = [b'5', c, b' ', b' ', b' ', b' ', b' ', b' ', b' ', b' '];
             let (_, n, _) = digit_run(&buf, 0);
             assert_eq!(n, if c.is_ascii_digit() { 2 } else { 1 }, "byte {c:#x}");
+        }
+    }
+
+    #[test]
+    fn one_axis_products_equal_the_general_product() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0
+        };
+        for _ in 0..20_000 {
+            let q = Quat::from_xyzw(next(), next(), next(), next());
+            let degrees = next() * 400.0;
+            let (s, c) = sin_cos(degrees * (std::f32::consts::PI / 360.0));
+            for (axis, factor) in [Quat::from_xyzw(s, 0.0, 0.0, c), Quat::from_xyzw(0.0, s, 0.0, c), Quat::from_xyzw(0.0, 0.0, s, c)].into_iter().enumerate() {
+                // `==` on the components: the same values, a zero's sign aside.
+                assert_eq!(then_about(q, axis as u8, s, c).to_array(), (q * factor).to_array(), "{q:?}, axis {axis}, {degrees}°");
+            }
+        }
+    }
+
+    #[test]
+    fn sin_cos_of_a_slice_is_sin_cos_of_each() {
+        let angles: Vec<f32> = (0..5000).map(|k| (k as f32 - 2500.0) * 0.37).chain([1e6, -3e7, f32::NAN, f32::INFINITY, 0.0, -0.0]).collect();
+        let (mut s, mut c) = (vec![0.0; angles.len()], vec![0.0; angles.len()]);
+        sin_cos_all(&angles, &mut s, &mut c);
+        for (k, &x) in angles.iter().enumerate() {
+            let (rs, rc) = sin_cos(x);
+            assert_eq!((s[k].to_bits(), c[k].to_bits()), (rs.to_bits(), rc.to_bits()), "x = {x}");
         }
     }
 

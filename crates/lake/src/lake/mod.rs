@@ -29,7 +29,7 @@
 //!   removed while no pinned reader exists.
 //!
 //! Input: Arrow record batches matching the table's schema ([`schema`]). Output: Parquet files
-//! (zstd, floats byte-stream-split, image bytes LZ4) plus the published symlinks.
+//! (zstd; floats byte-stream-split in LZ4; image bytes raw) plus the published symlinks.
 
 pub mod clock;
 pub mod compact;
@@ -662,11 +662,12 @@ struct OpenPart {
 }
 
 /// Writer settings for every table: zstd, dictionaries only where values repeat, floats split
-/// into byte streams, and the motion-image bytes in LZ4.
+/// into byte streams and compressed with LZ4, and the motion-image bytes stored as they are.
 ///
-/// Measured on the shared corpus (docs/benchmarks.md): byte-stream-split floats compress 13 %
-/// smaller and faster under zstd; zstd on `motion_images.pixels` was a quarter of indexing time,
-/// and LZ4 does that column 2.4× faster for 11 % more bytes. DuckDB and pyarrow read both.
+/// Measured on the shared corpus (docs/benchmarks.md, issue 17): compressing `pixels` (zstd, then
+/// LZ4) was the largest single cost of indexing with images, and stored raw the column is 35 %
+/// larger; zstd on the split float streams took twice LZ4's time for 6 % fewer bytes. DuckDB and
+/// pyarrow read every combination.
 fn writer_properties(schema: &TableSchema) -> WriterProperties {
     let mut props = WriterProperties::builder()
         .set_compression(Compression::ZSTD(ZstdLevel::default()))
@@ -680,12 +681,15 @@ fn writer_properties(schema: &TableSchema) -> WriterProperties {
             "utf8" => props = props.set_column_dictionary_enabled(path, true),
             "binary" => {
                 // Nobody filters on an image column's min/max; comparing 672-byte values costs.
-                props = props.set_column_statistics_enabled(path.clone(), EnabledStatistics::None).set_column_compression(path, Compression::LZ4_RAW);
+                props = props.set_column_statistics_enabled(path.clone(), EnabledStatistics::None).set_column_compression(path, Compression::UNCOMPRESSED);
             }
-            "float32" | "float64" => props = props.set_column_encoding(path, Encoding::BYTE_STREAM_SPLIT),
+            "float32" | "float64" => props = props.set_column_encoding(path.clone(), Encoding::BYTE_STREAM_SPLIT).set_column_compression(path, Compression::LZ4_RAW),
             "list<float32>" | "list<float64>" => {
                 // Min/max of a list of joint positions answers no query; skip the cost.
-                props = props.set_column_statistics_enabled(leaf.clone(), EnabledStatistics::None).set_column_encoding(leaf, Encoding::BYTE_STREAM_SPLIT);
+                props = props
+                    .set_column_statistics_enabled(leaf.clone(), EnabledStatistics::None)
+                    .set_column_encoding(leaf.clone(), Encoding::BYTE_STREAM_SPLIT)
+                    .set_column_compression(leaf, Compression::LZ4_RAW);
             }
             t if t.starts_with("list<") => props = props.set_column_statistics_enabled(leaf, EnabledStatistics::None),
             _ => {}
