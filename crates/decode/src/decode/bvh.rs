@@ -762,8 +762,8 @@ fn sin_cos(x: f32) -> (f32, f32) {
     sin_cos_in_range(x)
 }
 
-/// sin and cos of every angle in `x` (radians), as [`sin_cos`] gives them one at a time: a frame's
-/// rotation channels in one branch-free loop, then the rare angle out of range again.
+/// sin and cos of every angle in `x` (radians): [`sin_cos_in_range`] over a frame's rotation
+/// channels in one branch-free loop, then the standard library for the rare angle beyond 1e5.
 fn sin_cos_all(x: &[f32], sines: &mut [f32], cosines: &mut [f32]) {
     let mut wild = false;
     for ((&x, s), c) in x.iter().zip(sines.iter_mut()).zip(cosines.iter_mut()) {
