@@ -753,10 +753,16 @@ fn sin_cos_in_range(x: f32) -> (f32, f32) {
     (if k & 2 != 0 { -s1 } else { s1 }, if k.wrapping_add(1) & 2 != 0 { -c1 } else { c1 })
 }
 
+/// True when [`sin_cos_in_range`] holds its accuracy for `x` (false for NaN and infinities).
+#[inline(always)]
+fn in_polynomial_range(x: f32) -> bool {
+    x.abs() < 1.0e5
+}
+
 /// sin and cos of `x` radians ([`sin_cos_in_range`], and the standard library beyond |x| < 1e5).
 #[cfg(test)]
 fn sin_cos(x: f32) -> (f32, f32) {
-    if !(x.abs() < 1.0e5) {
+    if !in_polynomial_range(x) {
         return x.sin_cos();
     }
     sin_cos_in_range(x)
@@ -768,11 +774,11 @@ fn sin_cos_all(x: &[f32], sines: &mut [f32], cosines: &mut [f32]) {
     let mut wild = false;
     for ((&x, s), c) in x.iter().zip(sines.iter_mut()).zip(cosines.iter_mut()) {
         (*s, *c) = sin_cos_in_range(x);
-        wild |= !(x.abs() < 1.0e5);
+        wild |= !in_polynomial_range(x);
     }
     if wild {
         for ((&x, s), c) in x.iter().zip(sines).zip(cosines) {
-            if !(x.abs() < 1.0e5) {
+            if !in_polynomial_range(x) {
                 (*s, *c) = x.sin_cos();
             }
         }

@@ -49,7 +49,7 @@ use arrow_schema::SchemaRef;
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
-use parquet::file::properties::{EnabledStatistics, WriterProperties};
+use parquet::file::properties::{EnabledStatistics, WriterProperties, WriterPropertiesBuilder};
 use parquet::schema::types::ColumnPath;
 
 pub use schema::TableSchema;
@@ -683,19 +683,21 @@ fn writer_properties(schema: &TableSchema) -> WriterProperties {
                 // Nobody filters on an image column's min/max; comparing 672-byte values costs.
                 props = props.set_column_statistics_enabled(path.clone(), EnabledStatistics::None).set_column_compression(path, Compression::UNCOMPRESSED);
             }
-            "float32" | "float64" => props = props.set_column_encoding(path.clone(), Encoding::BYTE_STREAM_SPLIT).set_column_compression(path, Compression::LZ4_RAW),
+            "float32" | "float64" => props = split_floats(props, path),
             "list<float32>" | "list<float64>" => {
                 // Min/max of a list of joint positions answers no query; skip the cost.
-                props = props
-                    .set_column_statistics_enabled(leaf.clone(), EnabledStatistics::None)
-                    .set_column_encoding(leaf.clone(), Encoding::BYTE_STREAM_SPLIT)
-                    .set_column_compression(leaf, Compression::LZ4_RAW);
+                props = split_floats(props.set_column_statistics_enabled(leaf.clone(), EnabledStatistics::None), leaf);
             }
             t if t.starts_with("list<") => props = props.set_column_statistics_enabled(leaf, EnabledStatistics::None),
             _ => {}
         }
     }
     props.build()
+}
+
+/// Float values at `path` (a column, or a list's leaf): byte-stream-split, then LZ4.
+fn split_floats(props: WriterPropertiesBuilder, path: ColumnPath) -> WriterPropertiesBuilder {
+    props.set_column_encoding(path.clone(), Encoding::BYTE_STREAM_SPLIT).set_column_compression(path, Compression::LZ4_RAW)
 }
 
 impl PartWriter {
