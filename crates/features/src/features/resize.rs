@@ -40,8 +40,9 @@ pub struct Resampler {
     taps: Vec<([usize; 4], [f32; 4])>,
     /// Runs of consecutive output rows with the same four source rows: (first, end, sources).
     groups: Vec<(usize, usize, [usize; 4])>,
-    /// `weights[k][d]`: tap `k`'s weight for output row `d` (planar, for the grouped loop).
-    weights: [Vec<f32>; 4],
+    /// `rgb_weights[k][3d + c]`: tap `k`'s weight for output row `d`, once per channel, then
+    /// [`PATTERN`] zeros, so that a group's loop runs whole patterns past its end.
+    rgb_weights: [Vec<f32>; 4],
 }
 
 impl Resampler {
@@ -86,7 +87,8 @@ impl Resampler {
                 plane.push(wk);
             }
         }
-        Resampler { src_rows, dst_rows, taps, groups, weights }
+        let rgb_weights = weights.map(|w| w.iter().flat_map(|&v| [v; 3]).chain([0.0; PATTERN]).collect());
+        Resampler { src_rows, dst_rows, taps, groups, rgb_weights }
     }
 
     /// Source row count.
@@ -163,29 +165,70 @@ impl Resampler {
     /// Resizes many three-channel columns to bytes, exactly as [`resample_u8`](Self::resample_u8)
     /// does each: `src` holds `src_rows × 3` values per column, `dst` `height × 3` bytes per
     /// column; columns are taken while both have one left.
+    ///
+    /// Output rows come in runs that read the same four source rows (about 12 rows each at
+    /// 19 → 224). A run's values, channels interleaved as in `dst`, are its weights times the four
+    /// source pixels repeated: with the source pixels laid out [`PATTERN`] (4 pixels, 12 floats)
+    /// wide, a run is a few fixed-width loops that need no shuffle, and the floats are converted
+    /// straight into `dst` (no separate pass to interleave the channels).
     pub fn resample_rgb_columns(&self, src: &[f32], dst: &mut [u8]) {
-        let h = self.dst_rows;
-        let mut plane = vec![0f32; h];
-        let mut bytes = vec![0u8; 3 * h];
-        for (src, dst) in src.chunks_exact(self.src_rows * 3).zip(dst.chunks_exact_mut(h * 3)) {
-            for c in 0..3 {
-                for &(d0, d1, idx) in &self.groups {
-                    let [s0, s1, s2, s3] = idx.map(|i| src[i * 3 + c]);
-                    let [w0, w1, w2, w3] = [0, 1, 2, 3].map(|k| &self.weights[k][d0..d1]);
-                    for ((((o, &a), &b), &cc), &d) in plane[d0..d1].iter_mut().zip(w0).zip(w1).zip(w2).zip(w3) {
-                        *o = a * s0 + b * s1 + cc * s2 + d * s3;
-                    }
+        let n = self.dst_rows * 3;
+        // The last pattern of the last run writes up to PATTERN - 1 values past the column.
+        let mut plane = vec![0f32; n + PATTERN];
+        let [w0, w1, w2, w3] = &self.rgb_weights;
+        for (src, dst) in src.chunks_exact(self.src_rows * 3).zip(dst.chunks_exact_mut(n)) {
+            // Runs are in row order, so a run's overrun is rewritten by the next run.
+            for &(d0, d1, idx) in &self.groups {
+                let pixel = |k: usize| -> [f32; PATTERN] {
+                    let i = idx[k] * 3;
+                    let rgb = [src[i], src[i + 1], src[i + 2]];
+                    std::array::from_fn(|t| rgb[t % 3])
+                };
+                let (p0, p1, p2, p3) = (pixel(0), pixel(1), pixel(2), pixel(3));
+                for j in (3 * d0..3 * d1).step_by(PATTERN) {
+                    // j + PATTERN <= n + PATTERN, the length of `plane` and of every weight plane.
+                    let (Ok(out), Ok(a), Ok(b), Ok(c), Ok(d)) = (
+                        <&mut [f32; PATTERN]>::try_from(&mut plane[j..j + PATTERN]),
+                        <&[f32; PATTERN]>::try_from(&w0[j..j + PATTERN]),
+                        <&[f32; PATTERN]>::try_from(&w1[j..j + PATTERN]),
+                        <&[f32; PATTERN]>::try_from(&w2[j..j + PATTERN]),
+                        <&[f32; PATTERN]>::try_from(&w3[j..j + PATTERN]),
+                    ) else {
+                        continue;
+                    };
+                    weigh_pattern(out, [a, b, c, d], [&p0, &p1, &p2, &p3]);
                 }
-                to_bytes(&plane, &mut bytes[c * h..(c + 1) * h]);
             }
-            let (r, gb) = bytes.split_at(h);
-            let (g, b) = gb.split_at(h);
-            for (((o, &r), &g), &b) in dst.chunks_exact_mut(3).zip(r).zip(g).zip(b) {
-                o.copy_from_slice(&[r, g, b]);
-            }
+            to_bytes(&plane[..n], dst);
         }
     }
 }
+
+/// `out = w0·p0 + w1·p1 + w2·p2 + w3·p3`, lane by lane, evaluated left to right (so the same
+/// value as the per-row formula). SSE on x86-64: LLVM leaves the twelve lanes scalar.
+#[inline(always)]
+fn weigh_pattern(out: &mut [f32; PATTERN], w: [&[f32; PATTERN]; 4], p: [&[f32; PATTERN]; 4]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_add_ps, _mm_loadu_ps, _mm_mul_ps, _mm_storeu_ps};
+        for q in (0..PATTERN).step_by(4) {
+            // SAFETY: SSE is part of x86-64; q + 4 <= PATTERN, the length of every array here.
+            unsafe {
+                let term = |k: usize| _mm_mul_ps(_mm_loadu_ps(w[k].as_ptr().add(q)), _mm_loadu_ps(p[k].as_ptr().add(q)));
+                let v = _mm_add_ps(_mm_add_ps(_mm_add_ps(term(0), term(1)), term(2)), term(3));
+                _mm_storeu_ps(out.as_mut_ptr().add(q), v);
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    for t in 0..PATTERN {
+        out[t] = w[0][t] * p[0][t] + w[1][t] * p[1][t] + w[2][t] * p[2][t] + w[3][t] * p[3][t];
+    }
+}
+
+/// Floats per step of the interleaved loop: four RGB pixels, so that the channel of every lane
+/// is the same in each step (and three SSE vectors, or one and a half AVX ones).
+const PATTERN: usize = 12;
 
 /// [`to_byte`] of every value, 16 at a time with SSE2 on x86-64 (the scalar conversion was half
 /// of the resize): max/min to 0..=255 (maxps takes 0 for NaN, as the clamp-then-cast does),
