@@ -230,6 +230,24 @@ fn whole_corpus_indexes_without_a_single_error() {
     // Every rig maps onto the canonical joints except RiggedSimple, a two-joint cylinder.
     assert_eq!(s.takes_unmapped, 1);
     assert_eq!(s.takes_mapped, s.takes - 1);
+
+    // A writer ends a row group once it holds 8 MiB, after the take that crossed it, so that the
+    // data reaches the disk during the run (issue 17). The corpus's 33 MB of motion images, over
+    // two workers, make several row groups, none much over 8 MiB: a take is at most 1 KiB a frame.
+    let lake = Lake::open(&tmp.path().join("lake")).unwrap();
+    let sequences = lake.read_table("sequences").unwrap();
+    let frame_counts = sequences.iter().map(|b| b.column_by_name("frame_count").unwrap().as_any().downcast_ref::<Int64Array>().unwrap().iter().flatten().max().unwrap_or(0));
+    let longest = frame_counts.max().unwrap();
+    let bound = (8 << 20) + longest * 1024;
+    let mut groups = 0;
+    for f in lake.table_files("motion_images").unwrap() {
+        let reader = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(fs::File::open(&f).unwrap()).unwrap();
+        for g in reader.metadata().row_groups() {
+            assert!(g.compressed_size() <= bound, "{}: a row group of {} bytes, more than {bound}", f.display(), g.compressed_size());
+            groups += 1;
+        }
+    }
+    assert!(groups >= 4, "{groups} motion_images row groups for 33 MB");
 }
 
 #[test]

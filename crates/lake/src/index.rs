@@ -684,11 +684,7 @@ impl<'a> Worker<'a> {
 
     fn finish(mut self) -> Result<Counts, LakeError> {
         self.flush_sequences()?;
-        self.sequences.finish()?;
-        self.skeletons.finish()?;
-        self.frames.finish()?;
-        self.motion_images.finish()?;
-        self.joint_maps.finish()?;
+        PartWriter::finish_all([self.sequences, self.skeletons, self.frames, self.motion_images, self.joint_maps])?;
         Ok(self.counts)
     }
 

@@ -639,6 +639,12 @@ fn sync_dir(dir: &Path) -> Result<(), LakeError> {
 const ROWS_PER_FILE: usize = 4 << 20;
 /// Rows per Parquet row group.
 const ROWS_PER_GROUP: usize = 64 << 10;
+/// Encoded bytes a writer buffers before it ends the row group and hands it to the file.
+///
+/// Small enough that a part's data reaches the disk while the run goes on (see
+/// [`start_writeback`]) instead of all at once in the final `fsync`, and that a worker's buffers
+/// stay small; large enough for long column chunks (about 12k motion-image rows).
+const ROW_GROUP_BYTES: usize = 8 << 20;
 
 /// Writes one table's rows into numbered part files, each renamed into place when complete.
 pub struct PartWriter {
@@ -739,7 +745,13 @@ impl PartWriter {
         }
         let full = match self.current.as_mut() {
             Some(part) => {
-                part.writer.write(batch).map_err(|source| LakeError::Parquet { path: part.tmp.clone(), source })?;
+                let parquet_err = |source| LakeError::Parquet { path: part.tmp.clone(), source };
+                part.writer.write(batch).map_err(parquet_err)?;
+                // Whole batches (takes) per row group: the group ends after the batch that fills it.
+                if part.writer.in_progress_size() >= ROW_GROUP_BYTES {
+                    part.writer.flush().map_err(parquet_err)?;
+                    start_writeback(&part.file);
+                }
                 part.rows += batch.num_rows();
                 part.rows >= ROWS_PER_FILE
             }
@@ -765,11 +777,24 @@ impl PartWriter {
     }
 
     fn close_part(&mut self) -> Result<(), LakeError> {
-        if let Some(part) = self.current.take() {
-            part.writer.close().map_err(|source| LakeError::Parquet { path: part.tmp.clone(), source })?;
-            part.file.sync_all().map_err(io_err("syncing", &part.tmp))?;
-            fs::rename(&part.tmp, &part.dest).map_err(io_err("renaming", &part.dest))?;
-            self.files.push(part.dest);
+        let closed = self.end_part()?;
+        self.sync_part(closed)
+    }
+
+    /// Writes the current part's footer and starts its writeback; [`sync_part`](Self::sync_part)
+    /// makes it durable and visible.
+    fn end_part(&mut self) -> Result<Option<(File, PathBuf, PathBuf)>, LakeError> {
+        let Some(part) = self.current.take() else { return Ok(None) };
+        part.writer.close().map_err(|source| LakeError::Parquet { path: part.tmp.clone(), source })?;
+        start_writeback(&part.file);
+        Ok(Some((part.file, part.tmp, part.dest)))
+    }
+
+    fn sync_part(&mut self, closed: Option<(File, PathBuf, PathBuf)>) -> Result<(), LakeError> {
+        if let Some((file, tmp, dest)) = closed {
+            file.sync_all().map_err(io_err("syncing", &tmp))?;
+            fs::rename(&tmp, &dest).map_err(io_err("renaming", &dest))?;
+            self.files.push(dest);
         }
         Ok(())
     }
@@ -779,6 +804,39 @@ impl PartWriter {
         self.close_part()?;
         Ok((std::mem::take(&mut self.files), self.rows))
     }
+
+    /// [`finish`](Self::finish) for several writers at once: every last part is written and its
+    /// writeback started before the first `fsync`, so that the disk writes them together while
+    /// the footers are encoded, instead of one table after the other at the end of a run.
+    pub fn finish_all<const N: usize>(writers: [PartWriter; N]) -> Result<(), LakeError> {
+        let mut ended = Vec::with_capacity(N);
+        for mut w in writers {
+            let closed = w.end_part()?;
+            ended.push((w, closed));
+        }
+        for (mut w, closed) in ended {
+            w.sync_part(closed)?;
+        }
+        Ok(())
+    }
+}
+
+/// Asks the kernel to start writing `file`'s dirty pages to disk, without waiting for it.
+///
+/// The `fsync` before a part is renamed into place then waits only for what was written since:
+/// on the corpus, the final `fsync`s were a tenth of an index run's time (measured with fsync
+/// made a no-op), spent idle after all the work was done. Linux only; elsewhere the `fsync`
+/// does it all, as before. Durability does not depend on this call: it is a hint, and its
+/// failure is ignored (the `fsync` reports any write error).
+fn start_writeback(file: &File) {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::fd::AsRawFd;
+        // SAFETY: a plain syscall on a descriptor this File owns; offset 0, length 0 = the whole file.
+        let _ = unsafe { libc::sync_file_range(file.as_raw_fd(), 0, 0, libc::SYNC_FILE_RANGE_WRITE) };
+    }
+    #[cfg(not(target_os = "linux"))]
+    let _ = file;
 }
 
 #[cfg(test)]
