@@ -13,6 +13,10 @@
 //! processed: a row whose count differs from the corpus's (decoded once up front) stops the bench
 //! with an error instead of printing a figure. Run with `make bench` or `cargo bench --bench
 //! ingest`; set `MOTIONLAKE_BENCH_ROOTS` (colon-separated) to measure other data.
+//!
+//! For profiling one row: `MOTIONLAKE_BENCH_ROWS=images` keeps the rows whose name contains that
+//! text (bvh_anim, the reference of every ratio, always runs), and `MOTIONLAKE_BENCH_THREADS=1`
+//! runs only that thread count.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -127,7 +131,12 @@ fn main() {
     println!("{} cores available; {REPEATS} rounds, each running every row once (each `index` run into a fresh lake); MB/s and frames/s are a row's best round, `vs bvh_anim` the median over rounds of the ratio within a round\n", std::thread::available_parallelism().map_or(1, |n| n.get()));
     println!("| stage | threads | frames | MB/s | frames/s | vs bvh_anim |");
     println!("|---|---:|---:|---:|---:|---:|");
-    for threads in [1, 2] {
+    let only_rows = std::env::var("MOTIONLAKE_BENCH_ROWS").ok();
+    let thread_counts: Vec<usize> = match std::env::var("MOTIONLAKE_BENCH_THREADS") {
+        Ok(list) => list.split(',').map(|n| n.trim().parse().expect("MOTIONLAKE_BENCH_THREADS: a comma-separated list of thread counts")).collect(),
+        Err(_) => vec![1, 2],
+    };
+    for threads in thread_counts {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("pool");
         let bvh_anim_frames = |b: &Vec<u8>| bvh_anim::from_bytes(b).map_or(0, |bvh| bvh.frames().len() as u64);
         let oracle_frames: u64 = bvh_files.iter().map(bvh_anim_frames).sum();
@@ -160,6 +169,11 @@ fn main() {
                     index::run(roots, &lake, &options, &ProgressBar::hidden()).expect("index").frames
                 }),
             });
+        }
+        // Row 0, bvh_anim, stays whatever the filter says: it is every ratio's reference.
+        if let Some(only) = &only_rows {
+            let mut first = true;
+            rows.retain(|row| std::mem::take(&mut first) || row.name.contains(only.as_str()));
         }
         let times = rounds(&rows);
         // Row 0 is bvh_anim, the reference of every ratio.
