@@ -49,6 +49,60 @@ fn label_ids(lake: &Lake) -> Vec<String> {
     common::strings(&lake.read_table("labels").unwrap(), "sequence_id").into_iter().flatten().collect()
 }
 
+/// The skeletons table holds every rig a take uses, each once (no joint twice), and no other.
+fn assert_skeletons_are_the_used_rigs(lake: &Lake, when: &str) {
+    let batches = lake.read_table("skeletons").unwrap();
+    let ids: Vec<String> = common::strings(&batches, "skeleton_id").into_iter().flatten().collect();
+    let joints = batches.iter().flat_map(|b| {
+        let col = b.column_by_name("joint_index").expect("joint_index").clone();
+        (0..b.num_rows()).map(move |i| common::cell(&col, i))
+    });
+    let mut keys: Vec<(String, String)> = ids.iter().cloned().zip(joints).collect();
+    keys.sort();
+    let rows = keys.len();
+    keys.dedup();
+    assert_eq!(keys.len(), rows, "{when}: a rig's joints are stored twice");
+    let mut stored = ids;
+    stored.sort();
+    stored.dedup();
+    let mut used: Vec<String> = common::strings(&lake.read_table("sequences").unwrap(), "skeleton_id").into_iter().flatten().collect();
+    used.sort();
+    used.dedup();
+    assert!(!used.is_empty(), "{when}: no take has a skeleton");
+    assert_eq!(stored, used, "{when}: the skeletons table is not the takes' rigs, each once");
+}
+
+#[test]
+fn a_rig_no_take_uses_leaves_the_skeletons_table() {
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("src");
+    fs::create_dir_all(&src).unwrap();
+    // Two CMU takes of one subject share a rig; the games105 take has its own.
+    for (set, name) in [("cmu", "16_20.bvh"), ("cmu", "16_27.bvh"), ("games105", "idle.bvh")] {
+        fs::copy(common::sample_data().join(set).join(name), src.join(name)).unwrap();
+    }
+    let lake_dir = tmp.path().join("lake");
+    let first = index(&src, &lake_dir);
+    let lake = Lake::open(&lake_dir).unwrap();
+    assert_eq!(first.skeletons, 2, "{first:?}");
+    assert_skeletons_are_the_used_rigs(&lake, "first run");
+    // A rerun that changes nothing keeps the table as it is.
+    let again = index(&src, &lake_dir);
+    assert_eq!(again.skeletons, 2);
+    assert_skeletons_are_the_used_rigs(&lake, "unchanged rerun");
+    // The only take of the games105 rig goes, and its rig with it; one CMU take goes, its rig stays.
+    fs::remove_file(src.join("idle.bvh")).unwrap();
+    fs::remove_file(src.join("16_27.bvh")).unwrap();
+    let after = index(&src, &lake_dir);
+    assert_eq!(after.skeletons, 1, "{after:?}");
+    assert_skeletons_are_the_used_rigs(&lake, "after the deletions");
+    // The rig comes back with its take, once.
+    fs::copy(common::sample_data().join("games105/idle.bvh"), src.join("idle.bvh")).unwrap();
+    let back = index(&src, &lake_dir);
+    assert_eq!(back.skeletons, 2, "{back:?}");
+    assert_skeletons_are_the_used_rigs(&lake, "after the additions");
+}
+
 #[test]
 fn changed_deleted_added_and_touched_files_match_a_clean_run() {
     let tmp = tempfile::tempdir().unwrap();
@@ -130,6 +184,7 @@ fn three_shards_committed_equal_one_process() {
     index(&src, &single_dir);
     let (sharded, single) = (Lake::open(&lake_dir).unwrap(), Lake::open(&single_dir).unwrap());
     common::assert_same_lake(&sharded, &single, "3 shards");
+    assert_skeletons_are_the_used_rigs(&sharded, "3 shards");
     assert!(!lake_dir.join(".lake/shards/1of3").exists(), "committed shards are cleaned up");
 
     // Incremental across shards too: change one file, delete another, stage and commit again.
@@ -141,6 +196,7 @@ fn three_shards_committed_equal_one_process() {
     assert!(bin().args(["commit", "--json", "--lake"]).arg(&lake_dir).output().unwrap().status.success());
     index(&src, &single_dir);
     common::assert_same_lake(&Lake::open(&lake_dir).unwrap(), &Lake::open(&single_dir).unwrap(), "3 shards, second night");
+    assert_skeletons_are_the_used_rigs(&Lake::open(&lake_dir).unwrap(), "3 shards, second night");
 }
 
 /// Every published table reads back whole.

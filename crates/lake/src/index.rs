@@ -262,6 +262,7 @@ struct Counts {
     mapped: u64,
     unmapped: u64,
     failures: Vec<FailedFile>,
+    fresh: FreshTakes,
 }
 
 /// The stable id of a take: BLAKE3 of its file's identity (`source_key`) and its clip.
@@ -285,8 +286,10 @@ pub fn run(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, progress:
     staging::remove_orphans(&lake.root().join(crate::lake::META_DIR).join(staging::PRIVATE))?;
     let run_id = lake.fresh_run_id();
     let area = staging::Claim::take(lake.root().join(crate::lake::META_DIR).join(staging::PRIVATE).join(&run_id))?;
-    stage_into(roots, &lake, options, Shard::WHOLE, area.dir(), &run_id, progress)?;
-    let mut summary = commit::commit_dir(&lake, area.dir())?;
+    // The staging area is this process' own, so the plan goes to the commit in memory: a run
+    // killed before it publishes leaves an orphan that the next run removes, not a shard.
+    let plan = stage_into(roots, &lake, options, Shard::WHOLE, area.dir(), &run_id, progress)?;
+    let mut summary = commit::commit_plan(&lake, area.dir(), plan)?;
     area.release()?;
     summary.shard = Shard::WHOLE.to_string();
     summary.seconds = started.elapsed().as_secs_f64();
@@ -319,6 +322,20 @@ pub(crate) struct ShardPlan {
     relocate: Vec<Relocation>,
     /// Its summary.
     summary: IndexSummary,
+    /// The takes its part files hold, when the plan comes from the stage in memory; a plan read
+    /// from `shard.json` has none, and the commit reads them from the staged `sequences`.
+    #[serde(skip)]
+    fresh: Option<FreshTakes>,
+}
+
+/// The ids of a stage's new takes and the skeletons they use, as its `sequences` part files
+/// hold them.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct FreshTakes {
+    /// Every staged `sequence_id`, error rows' included.
+    pub(crate) ids: HashSet<String>,
+    /// Every staged take's `skeleton_id`.
+    pub(crate) skeletons: HashSet<String>,
 }
 
 /// An unchanged file whose rows stay, found at another path than its rows say (the archive was
@@ -381,14 +398,16 @@ pub(crate) fn shard_dir(lake: &Lake, shard: Shard) -> PathBuf {
 pub fn stage(roots: &[PathBuf], lake_dir: &Path, options: &IndexOptions, shard: Shard, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
     let lake = Lake::open(lake_dir)?;
     let area = staging::Claim::take(shard_dir(&lake, shard))?;
-    let summary = stage_into(roots, &lake, options, shard, area.dir(), &lake.fresh_run_id(), progress)?;
+    let plan = stage_into(roots, &lake, options, shard, area.dir(), &lake.fresh_run_id(), progress)?;
+    let json = serde_json::to_vec_pretty(&plan).map_err(|e| IndexError::Shards(format!("encoding the shard plan: {e}")))?;
+    crate::lake::write_atomic(&area.dir().join(commit::PLAN_FILE), &json)?;
     // The shard stays staged for `commit`; the claim's lock goes with this process.
     drop(area);
-    Ok(summary)
+    Ok(plan.summary)
 }
 
-/// Stages `shard` of `roots` into `dir` (claimed and empty) as run `run_id`.
-fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Shard, dir: &Path, run_id: &str, progress: &ProgressBar) -> Result<IndexSummary, IndexError> {
+/// Stages `shard` of `roots` into `dir` (claimed and empty) as run `run_id`, and returns its plan.
+fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Shard, dir: &Path, run_id: &str, progress: &ProgressBar) -> Result<ShardPlan, IndexError> {
     let started = Instant::now();
     let lake_dir = lake.root();
     let crawl = crawl::crawl(roots)?;
@@ -509,11 +528,10 @@ fn stage_into(roots: &[PathBuf], lake: &Lake, options: &IndexOptions, shard: Sha
         deleted,
         manifest: manifest_rows,
         relocate,
-        summary: summary.clone(),
+        summary,
+        fresh: Some(counts.fresh),
     };
-    let json = serde_json::to_vec_pretty(&plan).map_err(|e| IndexError::Shards(format!("encoding the shard plan: {e}")))?;
-    crate::lake::write_atomic(&dir.join(commit::PLAN_FILE), &json)?;
-    Ok(summary)
+    Ok(plan)
 }
 
 /// One stage's work list.
@@ -612,6 +630,8 @@ fn index_files(work: &Work, options: &IndexOptions, jobs: usize, progress: &Prog
         total.retract.extend(c.retract);
         total.deleted_members.extend(c.deleted_members);
         total.relocate.extend(c.relocate);
+        total.fresh.ids.extend(c.fresh.ids);
+        total.fresh.skeletons.extend(c.fresh.skeletons);
     }
     Ok(total)
 }
@@ -665,6 +685,10 @@ impl<'a> Worker<'a> {
     }
 
     fn push_sequence(&mut self, row: SequenceRow) -> Result<(), LakeError> {
+        self.counts.fresh.ids.insert(row.sequence_id.clone());
+        if let Some(skeleton) = &row.skeleton_id {
+            self.counts.fresh.skeletons.insert(skeleton.clone());
+        }
         self.pending.push(row);
         if self.pending.len() >= SEQUENCES_PER_BATCH {
             self.flush_sequences()?;

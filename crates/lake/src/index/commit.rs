@@ -22,11 +22,11 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, BooleanArray, StringArray};
 
-use super::{sequence_id, staging, IndexError, IndexSummary, Relocation, ShardPlan, TABLES};
+use super::{sequence_id, staging, FreshTakes, IndexError, IndexSummary, Relocation, ShardPlan, TABLES};
 use crate::lake::clock::new_run_id;
 use crate::lake::manifest::{self, ManifestRow, MANIFEST};
 use crate::lake::retract::{carry_changed, RowChanges};
-use crate::lake::{file_batches, read, Lake, LakeError, TableSchema, WriteLock, META_DIR};
+use crate::lake::{file_batches, projected_batches, read, Lake, LakeError, TableSchema, WriteLock, META_DIR};
 
 /// The plan file a stage writes last; a shard directory without it is incomplete.
 pub(crate) const PLAN_FILE: &str = "shard.json";
@@ -93,17 +93,15 @@ pub fn commit(lake_dir: &Path) -> Result<IndexSummary, IndexError> {
     commit_staged(&lake, lock, shards)
 }
 
-/// Commits the one run staged in `dir` (a whole run's private staging).
-pub(crate) fn commit_dir(lake: &Lake, dir: &Path) -> Result<IndexSummary, IndexError> {
-    let plan_path = dir.join(PLAN_FILE);
-    let bytes = std::fs::read(&plan_path).map_err(io("reading", &plan_path))?;
-    let plan: ShardPlan = serde_json::from_slice(&bytes).map_err(|e| IndexError::Shards(format!("{}: not a shard plan ({e})", plan_path.display())))?;
+/// Commits the one run staged in `dir` (a whole run's private staging) by its `plan`.
+pub(crate) fn commit_plan(lake: &Lake, dir: &Path, plan: ShardPlan) -> Result<IndexSummary, IndexError> {
     let lock = lake.lock()?;
     commit_staged(lake, lock, vec![Staged { dir: dir.to_path_buf(), plan }])
 }
 
-fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<IndexSummary, IndexError> {
+fn commit_staged(lake: &Lake, lock: WriteLock, mut shards: Vec<Staged>) -> Result<IndexSummary, IndexError> {
     let started = std::time::Instant::now();
+    let in_memory: Vec<Option<FreshTakes>> = shards.iter_mut().map(|s| s.plan.fresh.take()).collect();
     let lake = lake.live();
     let run_id = if shards.len() == 1 { shards[0].plan.summary.run_id.clone() } else { new_run_id() };
     // Every published table keyed by take loses the retracted takes' rows.
@@ -126,13 +124,18 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     let retract_keys: HashSet<&str> = shards.iter().flat_map(|s| s.plan.retract.iter().map(String::as_str)).collect();
     let relocations = Relocations::of(&shards);
     let manifest_rows = final_manifest(&lake, &shards, &relocations)?;
-    // The shards' new takes, and the skeletons they use, in one pass over their sequences.
+    // The shards' new takes, and the skeletons they use: from the stage in memory, or in one
+    // pass over the two columns of their sequences.
     let mut fresh_ids: HashSet<String> = HashSet::new();
     let mut fresh_skeletons: HashSet<String> = HashSet::new();
-    for shard in &shards {
+    for (shard, fresh) in shards.iter().zip(in_memory) {
+        if let Some(fresh) = fresh {
+            fresh_ids.extend(fresh.ids);
+            fresh_skeletons.extend(fresh.skeletons);
+            continue;
+        }
         for path in parquet_files(&shard.dir.join("sequences"))? {
-            for batch in file_batches(&path)? {
-                let batch = batch?;
+            for batch in projected_batches(&path, "sequences", &["sequence_id", "skeleton_id"])? {
                 let ids = string_column(&batch, "sequences", "sequence_id")?;
                 fresh_ids.extend((0..ids.len()).map(|i| ids.value(i).to_string()));
                 let skeletons = string_column(&batch, "sequences", "skeleton_id")?;
@@ -176,23 +179,40 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     for shard in &shards {
         sources.extend(parquet_files(&shard.dir.join("skeletons"))?);
     }
+    // A file whose every row stays is linked as it is (a fresh lake's, a rerun's that changed
+    // no rig); only the others are read whole and rewritten without the dropped rows.
     let mut owner: HashMap<String, usize> = HashMap::new();
     for (n, path) in sources.iter().enumerate() {
+        let mut keep: Vec<bool> = Vec::new();
+        for batch in projected_batches(path, "skeletons", &["skeleton_id"])? {
+            let ids = string_column(&batch, "skeletons", "skeleton_id")?;
+            keep.extend((0..ids.len()).map(|i| {
+                let id = ids.value(i);
+                used.contains(id) && *owner.entry(id.to_string()).or_insert(n) == n
+            }));
+        }
+        if keep.is_empty() {
+            continue;
+        }
+        if keep.iter().all(|&k| k) {
+            snapshot.carry_over("skeletons", std::slice::from_ref(path))?;
+            continue;
+        }
+        let mut at = 0;
         for batch in file_batches(path)? {
             let batch = batch?;
-            let ids = string_column(&batch, "skeletons", "skeleton_id")?;
-            let mask: BooleanArray = (0..ids.len())
-                .map(|i| {
-                    let id = ids.value(i);
-                    Some(used.contains(id) && *owner.entry(id.to_string()).or_insert(n) == n)
-                })
-                .collect();
+            let rows = batch.num_rows();
+            let changed = || LakeError::Corrupt { table: "skeletons".into(), message: format!("{} changed while it was read", path.display()) };
+            let mask: BooleanArray = keep.get(at..at + rows).ok_or_else(changed)?.iter().map(|&k| Some(k)).collect();
+            at += rows;
             let kept = arrow_select::filter::filter_record_batch(&batch, &mask)
                 .map_err(|e| LakeError::Corrupt { table: "skeletons".into(), message: e.to_string() })?;
             writer.write(&kept)?;
         }
     }
     writer.finish()?;
+    // Every kept skeleton has its owner, and only those.
+    let skeleton_count = owner.len() as u64;
 
     let schema = TableSchema::load(MANIFEST)?;
     let rows: Vec<ManifestRow> = manifest_rows.into_values().collect();
@@ -212,7 +232,7 @@ fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<In
     }
     summary.run_id = run_id;
     summary.shard = if shards.len() == 1 { shards[0].plan.shard.clone() } else { format!("{} shards", shards.len()) };
-    summary.skeletons = read::skeleton_ids(&lake)?.len() as u64;
+    summary.skeletons = skeleton_count;
     summary.ids_renamed = renamed.len() as u64;
     summary.seconds = shards.iter().map(|s| s.plan.summary.seconds).fold(0.0, f64::max) + started.elapsed().as_secs_f64();
     Ok(summary)

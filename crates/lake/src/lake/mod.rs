@@ -389,7 +389,7 @@ pub(crate) fn file_batches(path: &Path) -> Result<impl Iterator<Item = Result<Re
 }
 
 /// The batches of one part file with only `columns`, in the file's column order.
-fn projected_batches(path: &Path, table: &str, columns: &[&str]) -> Result<Vec<RecordBatch>, LakeError> {
+pub(crate) fn projected_batches(path: &Path, table: &str, columns: &[&str]) -> Result<Vec<RecordBatch>, LakeError> {
     let parquet_err = |source| LakeError::Parquet { path: path.to_path_buf(), source };
     let builder = open_parquet(path)?;
     let fields = builder.schema().fields();

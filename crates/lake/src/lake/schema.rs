@@ -129,11 +129,14 @@ impl TableSchema {
 
     /// The embedded schema of a table.
     pub fn load(table: &str) -> Result<TableSchema, SchemaError> {
-        let (_, text) = SCHEMA_FILES
-            .iter()
-            .find(|(name, _)| *name == table)
-            .ok_or_else(|| SchemaError::NoSuchTable(table.to_string()))?;
-        TableSchema::parse(table, text)
+        // Parsed once per process: an index run loads the same tables in every stage and commit.
+        static PARSED: [std::sync::OnceLock<TableSchema>; SCHEMA_FILES.len()] = [const { std::sync::OnceLock::new() }; SCHEMA_FILES.len()];
+        let n = SCHEMA_FILES.iter().position(|(name, _)| *name == table).ok_or_else(|| SchemaError::NoSuchTable(table.to_string()))?;
+        if let Some(schema) = PARSED[n].get() {
+            return Ok(schema.clone());
+        }
+        let schema = TableSchema::parse(table, SCHEMA_FILES[n].1)?;
+        Ok(PARSED[n].get_or_init(|| schema).clone())
     }
 
     /// The Arrow schema writers use and files must match.
