@@ -22,7 +22,7 @@ use std::path::{Path, PathBuf};
 
 use arrow_array::{Array, BooleanArray, StringArray};
 
-use super::{sequence_id, staging, FreshTakes, IndexError, IndexSummary, Relocation, ShardPlan, TABLES};
+use super::{sequence_id, staging, IndexError, IndexSummary, Relocation, ShardPlan, TABLES};
 use crate::lake::clock::new_run_id;
 use crate::lake::manifest::{self, ManifestRow, MANIFEST};
 use crate::lake::retract::{carry_changed, RowChanges};
@@ -99,9 +99,8 @@ pub(crate) fn commit_plan(lake: &Lake, dir: &Path, plan: ShardPlan) -> Result<In
     commit_staged(lake, lock, vec![Staged { dir: dir.to_path_buf(), plan }])
 }
 
-fn commit_staged(lake: &Lake, lock: WriteLock, mut shards: Vec<Staged>) -> Result<IndexSummary, IndexError> {
+fn commit_staged(lake: &Lake, lock: WriteLock, shards: Vec<Staged>) -> Result<IndexSummary, IndexError> {
     let started = std::time::Instant::now();
-    let in_memory: Vec<Option<FreshTakes>> = shards.iter_mut().map(|s| s.plan.fresh.take()).collect();
     let lake = lake.live();
     let run_id = if shards.len() == 1 { shards[0].plan.summary.run_id.clone() } else { new_run_id() };
     // Every published table keyed by take loses the retracted takes' rows.
@@ -128,10 +127,10 @@ fn commit_staged(lake: &Lake, lock: WriteLock, mut shards: Vec<Staged>) -> Resul
     // pass over the two columns of their sequences.
     let mut fresh_ids: HashSet<String> = HashSet::new();
     let mut fresh_skeletons: HashSet<String> = HashSet::new();
-    for (shard, fresh) in shards.iter().zip(in_memory) {
-        if let Some(fresh) = fresh {
-            fresh_ids.extend(fresh.ids);
-            fresh_skeletons.extend(fresh.skeletons);
+    for shard in &shards {
+        if let Some(fresh) = &shard.plan.fresh {
+            fresh_ids.extend(fresh.ids.iter().cloned());
+            fresh_skeletons.extend(fresh.skeletons.iter().cloned());
             continue;
         }
         for path in parquet_files(&shard.dir.join("sequences"))? {
