@@ -3,6 +3,7 @@
 
 mod common;
 
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Arc;
@@ -213,6 +214,25 @@ fn noisy_copies_are_seeded_and_evaluate_as_expected() {
     noise::corrupt_source(&lake, &auto, "noise:random-20", Corruption::Random { percent: 20.0 }, 5, &map, false).unwrap();
     let acc = eval::evaluate_sources(&lake, &auto, &SourceRef::labels("noise:random-20"), &map, None).unwrap().metrics.all.accuracy;
     assert!((79.0..85.0).contains(&acc), "{acc}");
+
+    // By group: each folder scores as its takes alone do, and per take the frames add up.
+    let noisy = SourceRef::labels("noise:random-20");
+    let groups = eval::evaluate_groups(&lake, &auto, &noisy, &map, None, r"permissive/([a-z0-9]+)/").unwrap();
+    assert_eq!(groups.iter().map(|g| g.group.as_str()).collect::<Vec<_>>(), ["cmu", "games105"]);
+    let sequences = read::sequences(&lake).unwrap();
+    for g in &groups {
+        let ids: HashSet<String> = sequences.iter().filter(|s| s.source_path.contains(&format!("/{}/", g.group))).map(|s| s.sequence_id.clone()).collect();
+        let alone = eval::evaluate_sources(&lake, &auto, &noisy, &map, Some(&ids)).unwrap();
+        assert_eq!(g.metrics, alone.metrics, "{}", g.group);
+        let per_take: u64 = alone.per_take.iter().map(|t| t.frames).sum();
+        assert_eq!(per_take, alone.metrics.all.frames);
+        assert!(alone.per_take.windows(2).all(|w| w[0].accuracy <= w[1].accuracy), "worst first");
+        assert!(alone.per_take.iter().all(|t| t.source.as_deref().is_some_and(|s| s.contains(&g.group))));
+    }
+    let total: u64 = groups.iter().map(|g| g.metrics.all.frames).sum();
+    assert_eq!(total, eval::evaluate_sources(&lake, &auto, &noisy, &map, None).unwrap().metrics.all.frames);
+    assert!(eval::evaluate_groups(&lake, &auto, &noisy, &map, None, "(unclosed").is_err());
+    assert!(eval::evaluate_groups(&lake, &auto, &noisy, &map, None, "no-such-take").is_err());
 
     // Same seed → same labels; another seed → others.
     let read = |src: &str| table::read_source(&lake, &SourceRef::labels(src)).unwrap();

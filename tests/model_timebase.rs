@@ -1,7 +1,8 @@
 //! One time base and augmentation on real takes (CMU at 120 fps, GAMES-105 at 60 and 100 fps):
 //! inputs made from positions are the lake's images at a take's own rate, a 30 fps time base
 //! resamples the positions (not the bytes) and scores in native frames, a mirrored take gets the
-//! mirrored labels, and `segment` with a 30 fps model writes rows for every native frame.
+//! mirrored labels, a reversed take the reversed ones, a take with held legs no steps, and
+//! `segment` with a 30 fps model writes rows for every native frame.
 
 mod common;
 
@@ -113,6 +114,47 @@ fn time_base_and_mirror_on_real_takes() {
     let (l, r) = (CanonicalJoint::LeftFoot, CanonicalJoint::RightFoot);
     let (ml, or) = (positions.joint(10, l).unwrap(), source.positions.joint(10, r).unwrap());
     assert_eq!(ml, [-or[0], or[1], or[2]]);
+
+    // A take played backwards: the columns in reverse order (the per-take ranges do not depend
+    // on the order), the classes of the frames in reverse order, with begin and end swapped.
+    let reverse = map.reverse_classes();
+    let begins = |t: &[i32]| count(t, "begin_left_step") + count(t, "begin_right_step");
+    let ends = |t: &[i32]| count(t, "end_left_step") + count(t, "end_right_step");
+    let walk = rebuilt.iter().find(|e| begins(&e.targets) > 0 && begins(&e.targets) != ends(&e.targets)).expect("a take that starts and stops unevenly");
+    let source: &TakeSource = walk.source.as_deref().unwrap();
+    let (image, targets, _) = source.input(&walk.time, Draw { reverse: true, ..Draw::NONE }, &mut rng, &resampler).unwrap();
+    let (back, fore) = (image_input::<f32>(&image), &walk.input);
+    let n = walk.frames;
+    assert_eq!(back.len(), fore.len());
+    for c in 0..back.len() / n {
+        for k in 0..n {
+            assert_eq!(back[c * n + k], fore[c * n + n - 1 - k], "row {c} frame {k}");
+        }
+    }
+    for (f, &b) in targets.iter().enumerate() {
+        let o = walk.targets[n - 1 - f];
+        let want = if o < 0 { o } else { reverse[o as usize] as i32 };
+        assert_eq!(b, want, "frame {f}");
+    }
+    assert_eq!((begins(&targets), ends(&targets)), (ends(&walk.targets), begins(&walk.targets)));
+    assert_eq!(count(&targets, "left_step"), count(&walk.targets, "left_step"), "a foot stays the same foot");
+
+    // Held legs: the image is the image of the positions with the legs at their means, and
+    // every step frame is `none`; no other class changes.
+    let (image, targets, _) = source.input(&walk.time, Draw { still: true, ..Draw::NONE }, &mut rng, &resampler).unwrap();
+    let (want, _) = features::motion_image(&features::legs_held(&source.positions), &Scaling::PerTake, &resampler).unwrap();
+    assert_eq!(image_input::<f32>(&image), image_input::<f32>(&want));
+    assert_ne!(image_input::<f32>(&image), walk.input, "holding the legs changes the image");
+    let still = map.still_classes();
+    for (f, (&h, &o)) in targets.iter().zip(&walk.targets).enumerate() {
+        let want = if o < 0 { o } else { still[o as usize] as i32 };
+        assert_eq!(h, want, "frame {f}");
+    }
+    let steps = ["left_step", "right_step", "begin_left_step", "begin_right_step", "end_left_step", "end_right_step", "turn"];
+    assert!(steps.iter().all(|c| count(&targets, c) == 0), "no step is left");
+    let moving: usize = steps.iter().map(|c| count(&walk.targets, c)).sum();
+    assert!(moving > 0);
+    assert_eq!(count(&targets, "none"), count(&walk.targets, "none") + moving);
 }
 
 #[test]

@@ -27,10 +27,14 @@ use motionlake::lake::Lake;
 ///                    false alarms are summed over all takes before F1 = 2PR / (P + R)
 ///   per class        frame precision and recall
 ///   confusion        frames per (reference class, candidate class)
+///   per take         each take's accuracy, edit and F1, worst first (--per-take)
+///   per group        the same metrics over groups of takes (--group-by): where a model
+///                    fails, by kind of motion, archive, rig or performer
 ///
 /// Each is given for all classes and without 'none' (standing as background, not a segment).
 ///
-/// The markdown report goes to stdout; --json prints the same numbers as JSON instead.
+/// The markdown report goes to stdout; --json prints the same numbers as JSON instead (with
+/// --group-by: {"report": ..., "groups": [...]}).
 ///
 /// Examples:
 ///
@@ -41,6 +45,9 @@ use motionlake::lake::Lake;
 ///       --label-map walk-7 --confusion walk7.png --json
 ///
 ///   motionlake eval --lake lake --reference import:gt.csv --candidate segments:3c3b23a7
+///
+///   motionlake eval --lake lake --reference auto:contact-v1 --candidate 'segments:*' \
+///       --label-map walk-3 --per-take 10 --group-by 'dataset-1_([a-z-]+)_'
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct EvalArgs {
@@ -75,6 +82,18 @@ pub struct EvalArgs {
     #[arg(long, value_name = "ID")]
     pub sequence: Vec<String>,
 
+    /// Also list the N takes that score worst (frame accuracy, edit, F1 per take) [N: 20].
+    /// The JSON report always has every take's scores (`per_take`).
+    #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "20")]
+    pub per_take: Option<usize>,
+
+    /// Also score groups of takes: the first capture group of the regular expression PATTERN
+    /// (else its whole match) on a take's "source_path clip" names its group; takes it does not
+    /// match are in no group. 'dataset-1_([a-z-]+)_' groups Bandai Namco's takes by content,
+    /// 'corpus/([a-z0-9]+)/' by archive.
+    #[arg(long, value_name = "PATTERN")]
+    pub group_by: Option<String>,
+
     /// Print the report as JSON instead of markdown.
     #[arg(long)]
     pub json: bool,
@@ -98,10 +117,25 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             .write_png(path)
             .with_context(|| format!("writing {}", path.display()))?;
     }
+    let groups = match &args.group_by {
+        Some(pattern) => Some(eval::evaluate_groups(&lake, &reference, &candidate, &map, only.as_ref(), pattern).context("scoring groups")?),
+        None => None,
+    };
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        match &groups {
+            Some(groups) => println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "report": report, "groups": groups }))?),
+            None => println!("{}", serde_json::to_string_pretty(&report)?),
+        }
     } else {
         print!("{}", report.markdown());
+        if let Some(n) = args.per_take {
+            println!("\nThe {} worst takes (of {}):\n", n.min(report.per_take.len()), report.per_take.len());
+            print!("{}", report.per_take_markdown(n));
+        }
+        if let (Some(groups), Some(pattern)) = (&groups, &args.group_by) {
+            println!("\nBy group ('{pattern}'):\n");
+            print!("{}", eval::groups_markdown(groups));
+        }
         if let Some(path) = &args.confusion {
             println!("\nconfusion matrix: {}", path.display());
         }

@@ -35,7 +35,9 @@ use motionlake::model::experiment::{self, ArchResult, ExperimentSettings};
 /// takes' own frames. pipelines/experiments/cross-dataset.toml runs both directions between the
 /// permissive corpus and Bandai Namco's:
 ///
-///   motionlake experiment --lake lake --split 'permissive/>bandai1/' ///       --split 'bandai1/>permissive/cmu/,permissive/games105/' ///       --recipe native,30fps,30fps+mirror,30fps+mirror+speed --label-maps walk-3,mixed-10
+///   motionlake experiment --lake lake --split 'permissive/>bandai1/' \
+///       --split 'bandai1/>permissive/cmu/,permissive/games105/' \
+///       --recipe native,30fps,30fps+mirror,30fps+mirror+speed --label-maps walk-3,mixed-10
 ///
 /// This is conditions x networks x folds training runs. pipelines/experiments/thesis-comparison.toml
 /// runs the whole comparison, corpus indexing and auto-labels included, from one file:

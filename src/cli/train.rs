@@ -55,7 +55,9 @@ use serde_json::json;
 /// mirrored (left and right joints swapped, the lateral axis negated, left and right classes
 /// swapped; --no-mirror), and each is played at a speed drawn from --speed (0.8-1.25x;
 /// --no-speed). --noise SIGMA adds Gaussian noise to every position (in leg lengths; off by
-/// default). docs/cross-dataset has the ablation behind these defaults.
+/// default). --reverse plays half the takes backwards and --still-legs holds the legs of a
+/// quarter still (both off by default). docs/cross-dataset has the ablation behind these
+/// defaults.
 ///
 /// Takes are held out by take, never by frame: --holdout F keeps a seeded fraction aside and
 /// reports its metrics every epoch; --folds K runs K-fold cross-validation first (each take is
@@ -73,7 +75,7 @@ use serde_json::json;
 /// Options can come from a TOML file (--config): keys are the long option names with '_' for
 /// '-' (lake, labels, label_map, output, width, filters, epochs, batch, learning_rate, dropout,
 /// seed, holdout, folds, sequence, arch, input_range, balance, frame_rate, native_rate, no_mirror,
-/// speed, no_speed, noise); options on the command line win.
+/// reverse, still_legs, speed, no_speed, noise); options on the command line win.
 ///
 /// Examples:
 ///
@@ -407,6 +409,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
                 only_in_candidate: Vec::new(),
                 unknown_primitives: Default::default(),
                 metrics: m.clone(),
+                per_take: Vec::new(),
             };
             println!("{}", r.markdown());
         }

@@ -62,4 +62,4 @@ pub use profiles::Profile;
 pub use motionlake_viz::{Canvas, PRIMITIVE_COLOURS, UNLABELLED};
 pub use render::{render_png, render_png_with, render_rgb, LabelStrip, RenderOptions};
 pub use resize::Resampler;
-pub use timebase::{mirrored, TimeBase};
+pub use timebase::{legs_held, mirrored, reversed, TimeBase};

@@ -156,6 +156,41 @@ pub fn mirrored(positions: &CanonicalPositions) -> Option<CanonicalPositions> {
     Some(CanonicalPositions { xyz, ..positions.clone() })
 }
 
+/// The take played backwards: the frames in reverse order.
+pub fn reversed(positions: &CanonicalPositions) -> CanonicalPositions {
+    let xyz = positions.xyz.chunks_exact(CANONICAL_COUNT * 3).rev().flatten().copied().collect();
+    CanonicalPositions { xyz, ..positions.clone() }
+}
+
+/// The joints below the hips, held still by [`legs_held`].
+pub const LEG_JOINTS: [CanonicalJoint; 6] =
+    [CanonicalJoint::LeftKnee, CanonicalJoint::RightKnee, CanonicalJoint::LeftAnkle, CanonicalJoint::RightAnkle, CanonicalJoint::LeftFoot, CanonicalJoint::RightFoot];
+
+/// The take with its legs standing still: each joint of [`LEG_JOINTS`] at its mean position over
+/// the take in every frame, the upper body as it was. In a walk the means put both feet under
+/// the hips, a standing pose; the arms still swing and the trunk still sways, which is what a
+/// network must learn not to read as steps.
+pub fn legs_held(positions: &CanonicalPositions) -> CanonicalPositions {
+    let mut xyz = positions.xyz.clone();
+    if positions.frames == 0 {
+        return CanonicalPositions { xyz, ..positions.clone() };
+    }
+    for joint in LEG_JOINTS {
+        let at = joint.index() * 3;
+        let mut sum = [0f64; 3];
+        for frame in positions.xyz.chunks_exact(CANONICAL_COUNT * 3) {
+            for (s, v) in sum.iter_mut().zip(&frame[at..at + 3]) {
+                *s += f64::from(*v);
+            }
+        }
+        let mean = sum.map(|s| (s / positions.frames as f64) as f32);
+        for frame in xyz.chunks_exact_mut(CANONICAL_COUNT * 3) {
+            frame[at..at + 3].copy_from_slice(&mean);
+        }
+    }
+    CanonicalPositions { xyz, ..positions.clone() }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -220,5 +255,35 @@ mod tests {
         assert_eq!(&m.xyz[3..6], &[-3.0, 4.0, 5.0], "the trunk stays, x negated");
         assert_eq!(mirrored(&m).unwrap(), p, "twice is the identity");
         assert!(mirrored(&CanonicalPositions { frame: LocalFrame::Root, ..p }).is_none());
+    }
+
+    #[test]
+    fn reversing_reverses_frames_and_held_legs_stand_at_their_means() {
+        let mut p = ramp(4);
+        for (v, x) in p.xyz.iter_mut().enumerate() {
+            *x = (v * v % 97) as f32;
+        }
+        let r = reversed(&p);
+        let n = CANONICAL_COUNT * 3;
+        for f in 0..4 {
+            assert_eq!(&r.xyz[f * n..(f + 1) * n], &p.xyz[(3 - f) * n..(4 - f) * n], "frame {f}");
+        }
+        assert_eq!(reversed(&r), p, "twice is the identity");
+
+        let h = legs_held(&p);
+        for joint in CanonicalJoint::ALL {
+            let at = joint.index() * 3;
+            for axis in 0..3 {
+                let values: Vec<f32> = (0..4).map(|f| p.xyz[f * n + at + axis]).collect();
+                let held: Vec<f32> = (0..4).map(|f| h.xyz[f * n + at + axis]).collect();
+                if LEG_JOINTS.contains(&joint) {
+                    let mean = values.iter().sum::<f32>() / 4.0;
+                    assert!(held.iter().all(|&v| (v - mean).abs() < 1e-4), "{joint:?} axis {axis}: {held:?}, mean {mean}");
+                } else {
+                    assert_eq!(held, values, "{joint:?} moves as before");
+                }
+            }
+        }
+        assert_eq!(legs_held(&ramp(0)), ramp(0));
     }
 }

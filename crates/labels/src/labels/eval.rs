@@ -27,7 +27,7 @@
 //! - **Confusion matrix**: `counts[r][c]` = scored frames with reference class r and candidate
 //!   class c; column `n` = candidate unlabelled.
 
-use std::collections::{BTreeMap, HashSet};
+use std::collections::{BTreeMap, HashMap, HashSet};
 
 use serde::Serialize;
 
@@ -282,6 +282,36 @@ pub fn classes_per_frame(segments: &[Segment], frames: usize, map: &LabelMap) ->
         .collect()
 }
 
+/// How one take scores: where a lake's failures are (a kind of motion, a rig, a performer).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TakeScore {
+    /// The take.
+    pub sequence_id: String,
+    /// Its file and clip (`source_path clip`), where the lake was read ([`evaluate_sources`]).
+    pub source: Option<String>,
+    /// Frames scored.
+    pub frames: u64,
+    /// Frame accuracy, %.
+    pub accuracy: f64,
+    /// Segmental edit score.
+    pub edit: f64,
+    /// F1 at each of [`F1_THRESHOLDS`], all classes.
+    pub f1: Vec<f64>,
+}
+
+/// Each take's scores, worst frame accuracy first (ties by id).
+pub fn per_take(takes: &[TakeFrames]) -> Vec<TakeScore> {
+    let mut scores: Vec<TakeScore> = takes
+        .iter()
+        .map(|t| {
+            let m = segmental(std::slice::from_ref(t), None);
+            TakeScore { sequence_id: t.sequence_id.clone(), source: None, frames: m.frames, accuracy: m.accuracy, edit: m.edit, f1: m.f1 }
+        })
+        .collect();
+    scores.sort_by(|a, b| a.accuracy.total_cmp(&b.accuracy).then_with(|| a.sequence_id.cmp(&b.sequence_id)));
+    scores
+}
+
 /// A comparison of two sources in a lake.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
@@ -300,6 +330,8 @@ pub struct Report {
     pub unknown_primitives: BTreeMap<String, u64>,
     /// The metrics.
     pub metrics: Metrics,
+    /// Each take's scores, worst first ([`per_take`]).
+    pub per_take: Vec<TakeScore>,
 }
 
 /// Compares `candidate` with `reference` over the takes both label (and in `only`, if given).
@@ -312,8 +344,87 @@ pub fn evaluate_sources(
 ) -> Result<Report, LabelError> {
     let (reference, refs) = table::read_source_named(lake, reference)?;
     let (candidate, cands) = table::read_source_named(lake, candidate)?;
-    let frame_counts: BTreeMap<String, usize> = read::sequences(lake)?.into_iter().map(|s| (s.sequence_id, s.frame_count)).collect();
-    evaluate_segments(Labelled { name: &reference, by_take: &refs }, Labelled { name: &candidate, by_take: &cands }, &frame_counts, map, only)
+    let sequences = read::sequences(lake)?;
+    let frame_counts: BTreeMap<String, usize> = sequences.iter().map(|s| (s.sequence_id.clone(), s.frame_count)).collect();
+    let mut report = evaluate_segments(Labelled { name: &reference, by_take: &refs }, Labelled { name: &candidate, by_take: &cands }, &frame_counts, map, only)?;
+    let sources: HashMap<&str, String> = sequences
+        .iter()
+        .map(|s| (s.sequence_id.as_str(), if s.clip.is_empty() { s.source_path.clone() } else { format!("{} {}", s.source_path, s.clip) }))
+        .collect();
+    for t in &mut report.per_take {
+        t.source = sources.get(t.sequence_id.as_str()).cloned();
+    }
+    Ok(report)
+}
+
+/// One group of takes of [`evaluate_groups`] and how it scores.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct GroupScore {
+    /// The group's name: what the pattern captured.
+    pub group: String,
+    /// Every metric over the group's takes.
+    pub metrics: Metrics,
+}
+
+/// [`evaluate_sources`] per group of takes: the first capture group of the regular expression
+/// `pattern` (else its whole match) on a take's `source_path clip` names its group. Takes the
+/// pattern does not match are in no group; groups come sorted by name. Where a model fails by
+/// kind of motion, rig or performer shows here (`dataset-1_([a-z-]+)_` groups Bandai Namco's
+/// takes by content).
+pub fn evaluate_groups(
+    lake: &Lake,
+    reference: &SourceRef,
+    candidate: &SourceRef,
+    map: &LabelMap,
+    only: Option<&HashSet<String>>,
+    pattern: &str,
+) -> Result<Vec<GroupScore>, LabelError> {
+    let pattern = regex::Regex::new(pattern).map_err(|e| LabelError::Invalid(format!("group pattern: {e}")))?;
+    let (reference, refs) = table::read_source_named(lake, reference)?;
+    let (candidate, cands) = table::read_source_named(lake, candidate)?;
+    let sequences = read::sequences(lake)?;
+    let frame_counts: BTreeMap<String, usize> = sequences.iter().map(|s| (s.sequence_id.clone(), s.frame_count)).collect();
+    let mut groups: BTreeMap<String, HashSet<String>> = BTreeMap::new();
+    for s in sequences.iter().filter(|s| only.is_none_or(|o| o.contains(&s.sequence_id))) {
+        let name = format!("{} {}", s.source_path, s.clip);
+        let Some(caps) = pattern.captures(&name) else { continue };
+        let Some(group) = caps.get(1).or_else(|| caps.get(0)) else { continue };
+        groups.entry(group.as_str().to_string()).or_default().insert(s.sequence_id.clone());
+    }
+    let (r, c) = (Labelled { name: &reference, by_take: &refs }, Labelled { name: &candidate, by_take: &cands });
+    let mut scores = Vec::new();
+    for (group, ids) in groups {
+        // A group whose takes neither source labels has nothing to score.
+        if !ids.iter().any(|id| refs.contains_key(id) && cands.contains_key(id)) {
+            continue;
+        }
+        let report = evaluate_segments(r, c, &frame_counts, map, Some(&ids))?;
+        scores.push(GroupScore { group, metrics: report.metrics });
+    }
+    if scores.is_empty() {
+        return Err(LabelError::Invalid(format!("the pattern '{pattern}' puts no take that both sources label in a group")));
+    }
+    Ok(scores)
+}
+
+/// The groups of [`evaluate_groups`] as one markdown table, a row per group.
+pub fn groups_markdown(groups: &[GroupScore]) -> String {
+    let rows = groups.iter().map(|g| {
+        let m = &g.metrics;
+        (vec![g.group.clone(), m.takes.to_string(), m.all.frames.to_string()], m.all.accuracy, m.all.edit, m.all.f1.as_slice())
+    });
+    scores_table(&["group", "takes", "frames"], rows)
+}
+
+/// A markdown table of scores: the `first` columns, then frame accuracy, edit and each F1.
+fn scores_table<'a>(first: &[&str], rows: impl Iterator<Item = (Vec<String>, f64, f64, &'a [f64])>) -> String {
+    let f1: Vec<String> = F1_THRESHOLDS.iter().map(|t| format!("F1@{}", (t * 100.0).round())).collect();
+    let mut s = format!("| {} | frame acc. | edit | {} |\n|---|{}\n", first.join(" | "), f1.join(" | "), "---:|".repeat(first.len() + 1 + f1.len()));
+    for (cells, accuracy, edit, f1) in rows {
+        let f1: Vec<String> = f1.iter().map(|f| format!("{f:.1}")).collect();
+        s.push_str(&format!("| {} | {accuracy:.1} | {edit:.1} | {} |\n", cells.join(" | "), f1.join(" | ")));
+    }
+    s
 }
 
 /// One side of a comparison: a source's name and its segments by take.
@@ -369,6 +480,7 @@ pub fn evaluate_segments(
         only_in_candidate,
         unknown_primitives: unknown,
         metrics: evaluate(&takes, &map.classes),
+        per_take: per_take(&takes),
     })
 }
 
@@ -442,6 +554,22 @@ impl Report {
                 s.push_str(&format!(" {v} |"));
             }
             s.push('\n');
+        }
+        s
+    }
+}
+
+impl Report {
+    /// The per-take table as markdown, worst first: at most `limit` rows, each take named by its
+    /// source where known, else by its id.
+    pub fn per_take_markdown(&self, limit: usize) -> String {
+        let rows = self.per_take.iter().take(limit).map(|t| {
+            let name = t.source.clone().unwrap_or_else(|| t.sequence_id.clone());
+            (vec![name, t.frames.to_string()], t.accuracy, t.edit, t.f1.as_slice())
+        });
+        let mut s = scores_table(&["take", "frames"], rows);
+        if self.per_take.len() > limit {
+            s.push_str(&format!("\n({} more, none worse, not shown)\n", self.per_take.len() - limit));
         }
         s
     }
@@ -543,5 +671,34 @@ mod tests {
         let b = TakeFrames { sequence_id: "b".into(), reference: frames(&[(1, 5)]), candidate: frames(&[(2, 5)]) };
         let m = evaluate(&[a, b], &["none".into(), "x".into(), "y".into()]);
         assert!((m.all.edit - 50.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn per_take_scores_are_each_takes_own_worst_first() {
+        let good = TakeFrames { sequence_id: "good".into(), reference: frames(&[(1, 6), (2, 4)]), candidate: frames(&[(1, 6), (2, 4)]) };
+        let half = TakeFrames { sequence_id: "half".into(), reference: frames(&[(1, 4), (2, 4)]), candidate: frames(&[(1, 8)]) };
+        let mut scores = per_take(&[good.clone(), half.clone()]);
+        assert_eq!(scores.iter().map(|t| t.sequence_id.as_str()).collect::<Vec<_>>(), ["half", "good"]);
+        assert_eq!((scores[0].frames, scores[0].accuracy, scores[0].edit), (8, 50.0, 50.0));
+        assert_eq!((scores[1].frames, scores[1].accuracy, scores[1].edit), (10, 100.0, 100.0));
+        assert_eq!(scores[1].f1, [100.0, 100.0, 100.0]);
+        // `half`: the one candidate segment overlaps the first reference segment by IoU 0.5.
+        assert!(scores[0].f1.iter().all(|f| (f - 200.0 / 3.0).abs() < 1e-9), "{:?}", scores[0].f1);
+        let report = Report {
+            reference: "r".into(),
+            candidate: "c".into(),
+            label_map: "m".into(),
+            only_in_reference: vec![],
+            only_in_candidate: vec![],
+            unknown_primitives: BTreeMap::new(),
+            metrics: evaluate(&[good, half], &["none".into(), "x".into(), "y".into()]),
+            per_take: {
+                scores[0].source = Some("walks/half.bvh".into());
+                scores
+            },
+        };
+        let md = report.per_take_markdown(1);
+        assert!(md.contains("| walks/half.bvh | 8 | 50.0 | 50.0 | 66.7 | 66.7 | 66.7 |"), "{md}");
+        assert!(!md.contains("good |") && md.contains("(1 more, none worse, not shown)"), "{md}");
     }
 }

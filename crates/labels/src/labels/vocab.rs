@@ -144,12 +144,40 @@ impl LabelMap {
     /// that says `right` instead, and the other way round, where the map has it; every other class
     /// is its own mirror. Training mirrors takes with it (left/right augmentation).
     pub fn mirror_classes(&self) -> Vec<usize> {
+        self.classes_swapping(&[("left", "right")])
+    }
+
+    /// The class of each class in a take played backwards: `begin` and `end` trade places, and so
+    /// do `reach` and `retrieve` (an arm reaching out, reversed, is one coming back); a step keeps
+    /// its foot (the same foot swings, backwards). Training reverses takes with it.
+    pub fn reverse_classes(&self) -> Vec<usize> {
+        self.classes_swapping(&[("begin", "end"), ("reach", "retrieve")])
+    }
+
+    /// The class of each class when the legs stand still: every class a step or `turn` maps to
+    /// becomes the class of `none` (unless `none` maps there too); arm classes (`reach`,
+    /// `retrieve`) keep theirs. Identity where the map has no class for `none`. Training holds
+    /// the legs of some takes with it, so that an upper body that moves is not read as a step.
+    pub fn still_classes(&self) -> Vec<usize> {
+        let class_of = |p: &str| match self.map(p) {
+            Some(Target::Class(c)) => Some(c),
+            _ => None,
+        };
+        let identity: Vec<usize> = (0..self.classes.len()).collect();
+        let Some(none) = class_of(NONE) else { return identity };
+        let legs = [LEFT_STEP, RIGHT_STEP, BEGIN_LEFT_STEP, BEGIN_RIGHT_STEP, END_LEFT_STEP, END_RIGHT_STEP, TURN];
+        let moving: Vec<usize> = legs.iter().filter_map(|p| class_of(p)).collect();
+        identity.into_iter().map(|c| if moving.contains(&c) { none } else { c }).collect()
+    }
+
+    /// Each class mapped to the class whose name has every `_`-separated word of a pair replaced
+    /// by the pair's other word, where the map has such a class; else to itself.
+    fn classes_swapping(&self, pairs: &[(&str, &str)]) -> Vec<usize> {
         let swap = |name: &str| -> String {
-            name.split('_').map(|w| match w {
-                "left" => "right",
-                "right" => "left",
-                w => w,
-            }).collect::<Vec<_>>().join("_")
+            name.split('_')
+                .map(|w| pairs.iter().find_map(|&(a, b)| if w == a { Some(b) } else if w == b { Some(a) } else { None }).unwrap_or(w))
+                .collect::<Vec<_>>()
+                .join("_")
         };
         (0..self.classes.len())
             .map(|c| {
@@ -350,6 +378,46 @@ mod tests {
             ]
         );
         assert_eq!(LabelMap::builtin("walk-3").unwrap().mirror_classes(), [0, 2, 1]);
+    }
+
+    #[test]
+    fn reversed_classes_swap_begin_and_end_and_reach_and_retrieve() {
+        let m10 = LabelMap::builtin("mixed-10").unwrap();
+        let reverse = m10.reverse_classes();
+        let pairs: Vec<(&str, &str)> = m10.classes.iter().zip(&reverse).map(|(k, &r)| (k.as_str(), m10.classes[r].as_str())).collect();
+        assert_eq!(
+            pairs,
+            [
+                ("none", "none"),
+                ("begin_right_step", "end_right_step"),
+                ("begin_left_step", "end_left_step"),
+                ("right_step", "right_step"),
+                ("left_step", "left_step"),
+                ("end_right_step", "begin_right_step"),
+                ("end_left_step", "begin_left_step"),
+                ("turn", "turn"),
+                ("reach", "retrieve"),
+                ("retrieve", "reach"),
+            ]
+        );
+        let walk7 = LabelMap::builtin("walk-7").unwrap();
+        let names: Vec<&str> = walk7.reverse_classes().iter().map(|&r| walk7.classes[r].as_str()).collect();
+        assert_eq!(names, ["none", "end_right_step", "end_left_step", "right_step", "left_step", "begin_right_step", "begin_left_step"]);
+        assert_eq!(LabelMap::builtin("walk-3").unwrap().reverse_classes(), [0, 1, 2]);
+    }
+
+    #[test]
+    fn still_legs_make_steps_and_turns_none_and_keep_the_arms() {
+        let m10 = LabelMap::builtin("mixed-10").unwrap();
+        let names: Vec<&str> = m10.still_classes().iter().map(|&c| m10.classes[c].as_str()).collect();
+        assert_eq!(names, ["none", "none", "none", "none", "none", "none", "none", "none", "reach", "retrieve"]);
+        assert_eq!(LabelMap::builtin("walk-3").unwrap().still_classes(), [0, 0, 0]);
+        let m3 = LabelMap::from_toml(
+            "name = \"m\"\ndescription = \"d\"\nclasses = [\"still\", \"walk\", \"arm\"]\n[primitives]\nnone = \"still\"\nleft_step = \"walk\"\nright_step = \"walk\"\nreach = \"arm\"\nretrieve = \"arm\"\n",
+            "test",
+        )
+        .unwrap();
+        assert_eq!(m3.still_classes(), [0, 0, 2]);
     }
 
     #[test]

@@ -86,6 +86,18 @@ pub struct TrainConfig {
     #[serde(default)]
     pub no_mirror: bool,
 
+    /// Also play half the takes backwards in training (begin and end steps, reach and retrieve
+    /// swapped) [default: off; docs/cross-dataset/reverse-and-still has why].
+    #[arg(long)]
+    #[serde(default)]
+    pub reverse: bool,
+
+    /// Also hold the legs of a quarter of the takes still in training, their steps and turns
+    /// relabelled none [default: off; docs/cross-dataset/reverse-and-still has why].
+    #[arg(long)]
+    #[serde(default)]
+    pub still_legs: bool,
+
     /// Speed factors, drawn per take and epoch, log-uniform in LO,HI [default: 0.8,1.25].
     #[arg(long, value_name = "LO,HI", value_delimiter = ',', num_args = 2, conflicts_with = "no_speed")]
     pub speed: Option<Vec<f64>>,
@@ -173,6 +185,8 @@ impl TrainConfig {
             frame_rate: if self.native_rate { None } else { self.frame_rate.or(file.frame_rate) },
             native_rate: self.native_rate || (self.frame_rate.is_none() && file.native_rate),
             no_mirror: self.no_mirror || file.no_mirror,
+            reverse: self.reverse || file.reverse,
+            still_legs: self.still_legs || file.still_legs,
             no_speed: self.no_speed || (self.speed.is_none() && file.no_speed),
             speed: if self.no_speed { None } else { self.speed.or(file.speed) },
             noise: self.noise.or(file.noise),
@@ -241,8 +255,9 @@ impl TrainConfig {
         (!self.native_rate).then(|| self.frame_rate.unwrap_or(DEFAULT_FRAME_RATE))
     }
 
-    /// The augmentation: [`Augmentation::recipe`] less what is turned off; none with `balance`,
-    /// whose per-epoch frame draw needs every take's frames as they are.
+    /// The augmentation: [`Augmentation::recipe`] less what is turned off, plus reversal and held
+    /// legs where asked; none with `balance`, whose per-epoch frame draw needs every take's frames
+    /// as they are.
     pub fn augmentation(&self) -> Augmentation {
         if self.balance {
             return Augmentation::default();
@@ -253,7 +268,7 @@ impl TrainConfig {
             (Some(s), false) if s.len() == 2 => [s[0], s[1]],
             _ => recipe.speed,
         };
-        Augmentation { mirror: recipe.mirror && !self.no_mirror, speed, noise: self.noise.unwrap_or(recipe.noise) }
+        Augmentation { mirror: recipe.mirror && !self.no_mirror, reverse: recipe.reverse || self.reverse, still: recipe.still || self.still_legs, speed, noise: self.noise.unwrap_or(recipe.noise) }
     }
 
     /// The training options, defaults filled in.
@@ -324,6 +339,8 @@ mod tests {
         let c = line.over(file);
         assert_eq!((c.frame_rate(), c.options().augment.speed), (Some(60.0), [0.9, 1.1]), "a rate on the line beats the file's native_rate");
         assert!(TrainConfig { balance: true, ..TrainConfig::default() }.options().augment.is_off());
+        let more = TrainConfig::default().over(TrainConfig { reverse: true, still_legs: true, ..TrainConfig::default() }).options().augment;
+        assert_eq!(more, Augmentation { reverse: true, still: true, ..Augmentation::recipe() }, "reversal and held legs are opt-in, from the file too");
         assert!(TrainConfig { speed: Some(vec![2.0, 1.0]), ..TrainConfig::default() }.validate().is_err());
         assert!(TrainConfig { frame_rate: Some(0.0), ..TrainConfig::default() }.validate().is_err());
     }

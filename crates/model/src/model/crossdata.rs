@@ -57,7 +57,8 @@ impl Split {
 /// How the networks of a cell are trained: a time base and an augmentation.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Recipe {
-    /// As given: `native`, or `<R>fps`, then any of `+mirror`, `+speed`, `+noise`.
+    /// As given: `native`, or `<R>fps`, then any of `+mirror`, `+reverse`, `+still`, `+speed`,
+    /// `+noise`.
     pub name: String,
     /// The time base (`None`: each take's own rate).
     pub frame_rate: Option<f64>,
@@ -66,8 +67,8 @@ pub struct Recipe {
 }
 
 impl Recipe {
-    /// Parses `30fps+mirror+speed`: a rate (`native` or `<R>fps`), then augmentations (`mirror`;
-    /// `speed` for 0.8–1.25×; `noise` for σ = 0.01 leg lengths).
+    /// Parses `30fps+mirror+speed`: a rate (`native` or `<R>fps`), then augmentations (`mirror`; `reverse`;
+    /// `still` for held legs; `speed` for 0.8–1.25×; `noise` for σ = 0.01 leg lengths).
     pub fn parse(text: &str) -> Result<Recipe, ModelError> {
         let mut parts = text.split('+');
         let rate = parts.next().unwrap_or_default().trim();
@@ -85,9 +86,11 @@ impl Recipe {
         for p in parts {
             match p.trim() {
                 "mirror" => augment.mirror = true,
+                "reverse" => augment.reverse = true,
+                "still" => augment.still = true,
                 "speed" => augment.speed = defaults.speed,
                 "noise" => augment.noise = 0.01,
-                other => return Err(ModelError::new(format!("recipe '{text}': unknown part '{other}' (mirror, speed, noise)"))),
+                other => return Err(ModelError::new(format!("recipe '{text}': unknown part '{other}' (mirror, reverse, still, speed, noise)"))),
             }
         }
         Ok(Recipe { name: text.to_string(), frame_rate, augment })

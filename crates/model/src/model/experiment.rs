@@ -611,7 +611,8 @@ pub struct ExperimentSettings {
     #[arg(long = "split", value_name = "TRAIN>TEST")]
     #[serde(default)]
     pub splits: Vec<String>,
-    /// Cross-dataset recipes, comma-separated: `native` or `<R>fps`, then `+mirror`, `+speed`,
+    /// Cross-dataset recipes, comma-separated: `native` or `<R>fps`, then `+mirror`, `+reverse`
+    /// (half the takes played backwards), `+still` (a quarter with the legs held still), `+speed`,
     /// `+noise` (e.g. `native,30fps,30fps+mirror+speed`).
     #[arg(long = "recipe", value_name = "RECIPE", value_delimiter = ',', default_value = "30fps+mirror+speed")]
     #[serde(default = "default_recipes")]

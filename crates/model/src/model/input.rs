@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use super::ops::{normal, uniform};
 use super::ModelError;
 use crate::features::timebase::mirrorable;
-use crate::features::{mirrored, motion_image, CanonicalPositions, MotionImage, Resampler, Scaling, TimeBase};
+use crate::features::{legs_held, mirrored, motion_image, reversed, CanonicalPositions, MotionImage, Resampler, Scaling, TimeBase};
 use motionlake_random::SplitMix64;
 
 /// The frame rate new models work at unless told otherwise. The corpus' rates are 30 (Bandai
@@ -28,6 +28,17 @@ pub struct Augmentation {
     /// and right classes swapped (body and heading frames only).
     #[serde(default)]
     pub mirror: bool,
+    /// Play half of the takes backwards: frames in reverse order, begin and end steps swapped, and
+    /// reach and retrieve ([`crate::labels::vocab::LabelMap::reverse_classes`]). A step played
+    /// backwards is the same foot stepping backwards, which is what walking backwards looks like.
+    #[serde(default)]
+    pub reverse: bool,
+    /// Hold the legs of a quarter of the takes still ([`crate::features::legs_held`]) while the
+    /// upper body moves on, their step and turn frames relabelled `none`
+    /// ([`crate::labels::vocab::LabelMap::still_classes`]): gestures, bows and punches are then
+    /// seen with standing legs, not only with steps.
+    #[serde(default)]
+    pub still: bool,
     /// Speed factors drawn log-uniformly from `[lo, hi]` (1.25 = played 1.25× faster); `[1, 1]`
     /// is off.
     #[serde(default = "no_speed")]
@@ -44,7 +55,7 @@ fn no_speed() -> [f64; 2] {
 impl Default for Augmentation {
     /// Off.
     fn default() -> Self {
-        Augmentation { mirror: false, speed: no_speed(), noise: 0.0 }
+        Augmentation { mirror: false, reverse: false, still: false, speed: no_speed(), noise: 0.0 }
     }
 }
 
@@ -52,12 +63,12 @@ impl Augmentation {
     /// The recipe `train` uses by default: mirroring and 0.8–1.25× speed, no noise
     /// (docs/cross-dataset has the ablation).
     pub fn recipe() -> Augmentation {
-        Augmentation { mirror: true, speed: [0.8, 1.25], noise: 0.0 }
+        Augmentation { mirror: true, reverse: false, still: false, speed: [0.8, 1.25], noise: 0.0 }
     }
 
     /// True when nothing is augmented.
     pub fn is_off(&self) -> bool {
-        !self.mirror && self.speed == [1.0, 1.0] && self.noise == 0.0
+        !self.mirror && !self.reverse && !self.still && self.speed == [1.0, 1.0] && self.noise == 0.0
     }
 
     /// Checks the ranges.
@@ -78,6 +89,12 @@ impl Augmentation {
         if self.mirror {
             parts.push("mirror".to_string());
         }
+        if self.reverse {
+            parts.push("reverse".to_string());
+        }
+        if self.still {
+            parts.push("still legs".to_string());
+        }
         if self.speed != [1.0, 1.0] {
             parts.push(format!("speed {}-{}", self.speed[0], self.speed[1]));
         }
@@ -97,6 +114,10 @@ impl Augmentation {
 pub struct Draw {
     /// Mirror it.
     pub mirror: bool,
+    /// Play it backwards.
+    pub reverse: bool,
+    /// Hold its legs still.
+    pub still: bool,
     /// Speed factor.
     pub speed: f64,
     /// Noise σ in leg lengths.
@@ -105,14 +126,17 @@ pub struct Draw {
 
 impl Draw {
     /// No augmentation.
-    pub const NONE: Draw = Draw { mirror: false, speed: 1.0, noise: 0.0 };
+    pub const NONE: Draw = Draw { mirror: false, reverse: false, still: false, speed: 1.0, noise: 0.0 };
 
     /// Draws from `a` with `rng`.
     pub fn from(a: &Augmentation, rng: &mut SplitMix64) -> Draw {
         let mirror = a.mirror && rng.next_u64() & 1 == 1;
         let [lo, hi] = a.speed;
         let speed = if lo == hi { lo } else { (lo.ln() + uniform(rng) * (hi.ln() - lo.ln())).exp() };
-        Draw { mirror, speed, noise: a.noise }
+        // Drawn last, and only when on, so that recipes without them draw what they always drew.
+        let reverse = a.reverse && rng.next_u64() & 1 == 1;
+        let still = a.still && rng.next_u64() & 3 == 0;
+        Draw { mirror, reverse, still, speed, noise: a.noise }
     }
 }
 
@@ -129,6 +153,10 @@ pub struct TakeSource {
     pub targets: Vec<i32>,
     /// The class of each class in a mirror image ([`crate::labels::vocab::LabelMap::mirror_classes`]).
     pub mirror_classes: Vec<usize>,
+    /// The class of each class played backwards ([`crate::labels::vocab::LabelMap::reverse_classes`]).
+    pub reverse_classes: Vec<usize>,
+    /// The class of each class with the legs held ([`crate::labels::vocab::LabelMap::still_classes`]).
+    pub still_classes: Vec<usize>,
 }
 
 /// The time base of a take at `fps` for a model at `model_fps` (`None`: the take's own rate).
@@ -142,6 +170,12 @@ pub fn time_base(frames: usize, fps: f64, model_fps: Option<f64>) -> Result<Time
 /// The motion image of `positions` on `time`, drawn with `draw` (noise from `rng`).
 pub fn image_on(positions: &CanonicalPositions, scaling: &Scaling, time: &TimeBase, draw: Draw, rng: &mut SplitMix64, resampler: &Resampler) -> Result<MotionImage, ModelError> {
     let mut p = time.resample_positions(positions);
+    if draw.reverse {
+        p = reversed(&p);
+    }
+    if draw.still {
+        p = legs_held(&p);
+    }
     if draw.mirror {
         if let Some(m) = mirrored(&p) {
             p = m;
@@ -166,13 +200,25 @@ impl TakeSource {
         let image = image_on(&self.positions, &self.scaling, &time, Draw { mirror, ..draw }, rng, resampler)?;
         let mut targets = time.nearest(&self.targets);
         if mirror {
-            for t in &mut targets {
-                if let Some(&m) = usize::try_from(*t).ok().and_then(|c| self.mirror_classes.get(c)) {
-                    *t = m as i32;
-                }
-            }
+            relabel(&mut targets, &self.mirror_classes);
+        }
+        if draw.reverse {
+            targets.reverse();
+            relabel(&mut targets, &self.reverse_classes);
+        }
+        if draw.still {
+            relabel(&mut targets, &self.still_classes);
         }
         Ok((image, targets, time))
+    }
+}
+
+/// Each target that is a class replaced by its class under `classes`; ignored frames stay.
+fn relabel(targets: &mut [i32], classes: &[usize]) {
+    for t in targets {
+        if let Some(&c) = usize::try_from(*t).ok().and_then(|c| classes.get(c)) {
+            *t = c as i32;
+        }
     }
 }
 
@@ -197,6 +243,20 @@ mod tests {
         assert!(Augmentation { noise: -1.0, ..a }.validate().is_err());
         assert_eq!(Augmentation::default().describe(), "none");
         assert_eq!(a.describe(), "mirror, speed 0.8-1.25");
+
+        // Reversal and held legs come on top: the other parts draw as before.
+        let more = Augmentation { reverse: true, still: true, ..a };
+        let mut rng = SplitMix64::new(7);
+        let e: Vec<Draw> = (0..1).map(|_| Draw::from(&more, &mut rng)).collect();
+        assert_eq!((e[0].mirror, e[0].speed), (d[0].mirror, d[0].speed));
+        let mut rng = SplitMix64::new(11);
+        let e: Vec<Draw> = (0..400).map(|_| Draw::from(&more, &mut rng)).collect();
+        let reversed = e.iter().filter(|d| d.reverse).count();
+        let still = e.iter().filter(|d| d.still).count();
+        assert!((150..250).contains(&reversed), "{reversed} of 400 reversed");
+        assert!((60..140).contains(&still), "{still} of 400 with held legs");
+        assert!(!more.is_off());
+        assert_eq!(more.describe(), "mirror, reverse, still legs, speed 0.8-1.25");
     }
 
     #[test]

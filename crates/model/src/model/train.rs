@@ -147,6 +147,8 @@ pub fn load_training_data_with(lake: &Lake, source: &SourceRef, map: &LabelMap, 
     let mut positions = if from_positions.is_empty() { HashMap::new() } else { read::canonical_positions_of(lake, Some(&from_positions)).map_err(lake_err)? };
     let infos = read::image_infos(lake).map_err(lake_err)?;
     let mirror_classes = map.mirror_classes();
+    let reverse_classes = map.reverse_classes();
+    let still_classes = map.still_classes();
     let mut examples = Vec::new();
     let (mut without_image, mut without_classes) = (Vec::new(), Vec::new());
     let mut settings: Option<(ImageSettings, String)> = None;
@@ -184,7 +186,7 @@ pub fn load_training_data_with(lake: &Lake, source: &SourceRef, map: &LabelMap, 
             let resampler = Resampler::new(info.height).ok_or_else(|| ModelError::new(format!("take {id}: image height {} is not usable", info.height)))?;
             let scaling = scaling_of(info);
             let targets = classes.iter().map(|c| c.map_or(IGNORE_TARGET, |c| c as i32)).collect();
-            let source = Arc::new(TakeSource { positions: p, fps, scaling, targets, mirror_classes: mirror_classes.clone() });
+            let source = Arc::new(TakeSource { positions: p, fps, scaling, targets, mirror_classes: mirror_classes.clone(), reverse_classes: reverse_classes.clone(), still_classes: still_classes.clone() });
             let built = time_base(source.positions.frames, fps, options.frame_rate).and_then(|base| Example::from_source(id, &source, &base, Draw::NONE, &resampler, 0));
             match built {
                 Ok(mut e) => {

@@ -416,7 +416,10 @@ pub fn segment_lake(lake: &Lake, model: &SegmentModel, options: &SegmentOptions,
                             .and_then(|image| model.predict(&image))
                             .map(|probabilities| time.to_native(&probabilities, classes))
                     }
-                    _ => Err(ModelError::new("the take has no rows in motion_images")),
+                    (None, None, ..) => Err(ModelError::new("the take has no rows in motion_images")),
+                    // A take resampled to the model's rate is made from its canonical positions.
+                    (None, Some(_), None, _) => Err(ModelError::new("the take has no canonical positions (motion_images.local_positions) to resample")),
+                    (None, Some(_), Some(_), None) => Err(ModelError::new("the take has no image scaling (sequences.image_scaling) to resample with")),
                 };
                 progress.inc(t.2 as u64);
                 // Fails only once the helper has returned with an error, which the join reports.
