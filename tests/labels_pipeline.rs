@@ -233,6 +233,13 @@ fn noisy_copies_are_seeded_and_evaluate_as_expected() {
     assert_eq!(total, eval::evaluate_sources(&lake, &auto, &noisy, &map, None).unwrap().metrics.all.frames);
     assert!(eval::evaluate_groups(&lake, &auto, &noisy, &map, None, "(unclosed").is_err());
     assert!(eval::evaluate_groups(&lake, &auto, &noisy, &map, None, "no-such-take").is_err());
+    // Read once, scored twice: the same figures. A BVH take's name ends with its path (no clip
+    // after it), so an anchored pattern puts every take in one group.
+    let comparison = eval::Comparison::read(&lake, &auto, &noisy).unwrap();
+    assert_eq!(comparison.report(&map, None).unwrap(), eval::evaluate_sources(&lake, &auto, &noisy, &map, None).unwrap());
+    let ends = comparison.groups(&map, None, r"\.bvh$").unwrap();
+    assert_eq!(ends.len(), 1, "{ends:?}");
+    assert_eq!(ends[0].metrics.all.frames, total);
 
     // Same seed → same labels; another seed → others.
     let read = |src: &str| table::read_source(&lake, &SourceRef::labels(src)).unwrap();

@@ -1,18 +1,20 @@
 //! One time base and augmentation on real takes (CMU at 120 fps, GAMES-105 at 60 and 100 fps):
 //! inputs made from positions are the lake's images at a take's own rate, a 30 fps time base
 //! resamples the positions (not the bytes) and scores in native frames, a mirrored take gets the
-//! mirrored labels, a reversed take the reversed ones, a take with held legs no steps, and
+//! mirrored labels, a reversed take the reversed ones (or, from the contact labeller, the labels
+//! of the reversed motion), a take with held legs no steps, and
 //! `segment` with a 30 fps model writes rows for every native frame.
 
 mod common;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashSet};
 use std::path::Path;
 
 use indicatif::ProgressBar;
 use motionlake::features::{self, mirrored, CanonicalJoint, Resampler, Scaling, TimeBase};
 use motionlake::index::{self, IndexOptions};
 use motionlake::labels::contact::{self, ContactParams};
+use motionlake::labels::eval::classes_per_frame;
 use motionlake::labels::table::{read_source, SourceRef};
 use motionlake::labels::vocab::LabelMap;
 use motionlake::lake::{read, Lake};
@@ -33,7 +35,7 @@ fn lake(dir: &Path) -> Option<Lake> {
 }
 
 fn load(lake: &Lake, map: &LabelMap, frame_rate: Option<f64>, positions: bool) -> Vec<Example> {
-    let options = LoadOptions { frame_rate, positions, only: None };
+    let options = LoadOptions { frame_rate, positions, only: None, reversed_labels: false };
     train::load_training_data_with(lake, &SourceRef::labels(contact::SOURCE), map, &options).unwrap().examples
 }
 
@@ -155,6 +157,44 @@ fn time_base_and_mirror_on_real_takes() {
     let moving: usize = steps.iter().map(|c| count(&walk.targets, c)).sum();
     assert!(moving > 0);
     assert_eq!(count(&targets, "none"), count(&walk.targets, "none") + moving);
+}
+
+#[test]
+fn a_take_played_backwards_is_labelled_by_the_labeller_on_the_reversed_motion() {
+    let tmp = tempfile::tempdir().unwrap();
+    let Some(lake) = lake(tmp.path()) else { return };
+    let map = LabelMap::builtin("mixed-10").unwrap();
+    let options = LoadOptions { positions: true, reversed_labels: true, ..LoadOptions::default() };
+    let examples = train::load_training_data_with(&lake, &SourceRef::labels(contact::SOURCE), &map, &options).unwrap().examples;
+    let step = |c: i32| c >= 0 && map.classes[c as usize].contains("step");
+    let walk = examples.iter().max_by_key(|e| e.targets.iter().filter(|&&t| step(t)).count()).expect("a take with steps");
+    let source: &TakeSource = walk.source.as_deref().unwrap();
+    let n = walk.frames;
+    assert!(walk.time.is_identity() && source.reversed_targets.as_ref().is_some_and(|r| r.len() == n), "{}", walk.sequence_id);
+    let mut rng = SplitMix64::new(1);
+    let resampler = Resampler::new(224).unwrap();
+    let (_, targets, _) = source.input(&walk.time, Draw { reverse: true, ..Draw::NONE }, &mut rng, &resampler).unwrap();
+
+    // What the labeller finds on the motion played backwards, frame by frame of the reversed take.
+    let one: HashSet<String> = [walk.sequence_id.clone()].into();
+    let (back, _) = contact::label_takes_reversed(&lake, &ContactParams::default(), Some(&one)).unwrap();
+    let want: Vec<i32> = classes_per_frame(&back[0].1.segments, n, &map).iter().map(|c| c.map_or(-1, |c| c as i32)).collect();
+    assert_eq!(targets.iter().map(|&t| t.max(-1)).collect::<Vec<_>>(), want);
+
+    // Backwards, a swing lands where it lifted off going forwards (at frame n − lift-off), so
+    // the reversed take's steps end there (within the few frames by which the contact
+    // thresholds' hysteresis differs both ways), not a double support away, where the forward
+    // labels' reversed steps end.
+    let (fore, _) = contact::label_takes(&lake, &ContactParams::default(), Some(&one)).unwrap();
+    let lift_offs: Vec<usize> = (0..2).flat_map(|side| fore[0].1.analysis.lift_offs(side)).map(|l| n - l).collect();
+    let step_ends = |t: &[i32]| (1..n).filter(|&f| step(t[f - 1]) && t[f] != t[f - 1]).collect::<Vec<usize>>();
+    let at_lift_off = |ends: &[usize]| ends.iter().filter(|&&e| lift_offs.iter().any(|&l| l.abs_diff(e) <= 5)).count();
+    let ends = step_ends(&targets);
+    assert!(ends.len() >= 4, "{ends:?}");
+    assert!(at_lift_off(&ends) * 10 >= ends.len() * 9, "steps end at the reversed lift-offs: {ends:?} vs {lift_offs:?}");
+    let naive: Vec<i32> = walk.targets.iter().rev().copied().collect();
+    let naive_ends = step_ends(&naive);
+    assert!(at_lift_off(&naive_ends) * 2 < naive_ends.len(), "reversed labels end a double support away: {naive_ends:?}");
 }
 
 #[test]

@@ -110,7 +110,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let only = super::labels::selected(&lake, &args.sequence)?;
     let source = |table: &Option<String>, spec: &str| table.as_ref().map_or_else(|| SourceRef::parse(spec), |t| SourceRef::in_table(t.clone(), spec));
     let (reference, candidate) = (source(&args.reference_table, &args.reference), source(&args.candidate_table, &args.candidate));
-    let report = eval::evaluate_sources(&lake, &reference, &candidate, &map, only.as_ref()).context("evaluating")?;
+    let comparison = eval::Comparison::read(&lake, &reference, &candidate).context("reading the sources")?;
+    let report = comparison.report(&map, only.as_ref()).context("evaluating")?;
     if let Some(path) = &args.confusion {
         let title = format!("{} vs {} ({})", report.candidate, report.reference, report.label_map);
         plot::confusion_canvas(&report.metrics.confusion, &report.metrics.classes, &title)
@@ -118,7 +119,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             .with_context(|| format!("writing {}", path.display()))?;
     }
     let groups = match &args.group_by {
-        Some(pattern) => Some(eval::evaluate_groups(&lake, &reference, &candidate, &map, only.as_ref(), pattern).context("scoring groups")?),
+        Some(pattern) => Some(comparison.groups(&map, only.as_ref(), pattern).context("scoring groups")?),
         None => None,
     };
     if args.json {

@@ -309,12 +309,12 @@ pub fn find_take<'a>(sequences: &'a [SequenceInfo], pattern: &str) -> anyhow::Re
     if let Some(exact) = sequences.iter().find(|s| s.sequence_id == pattern) {
         return Ok(exact);
     }
-    let matches: Vec<&SequenceInfo> = sequences.iter().filter(|s| format!("{} {}", s.source_path, s.clip).contains(pattern)).collect();
+    let matches: Vec<&SequenceInfo> = sequences.iter().filter(|s| s.display_name().contains(pattern)).collect();
     match matches.as_slice() {
         [one] => Ok(one),
         [] => bail!("no take matches '{pattern}'"),
         many => {
-            let names: Vec<String> = many.iter().take(8).map(|s| format!("  {} {} {}", s.sequence_id, s.source_path, s.clip)).collect();
+            let names: Vec<String> = many.iter().take(8).map(|s| format!("  {} {}", s.sequence_id, s.display_name())).collect();
             bail!("'{pattern}' matches {} takes; be more specific:\n{}", many.len(), names.join("\n"))
         }
     }
@@ -476,7 +476,7 @@ fn run_explain(args: ExplainArgs) -> anyhow::Result<ExitCode> {
     let (labelled, skipped) = contact::label_takes(&lake, &params, Some(&only))?;
     let Some((_, auto)) = labelled.into_iter().next() else {
         let why = skipped.first().map_or("unknown reason".to_string(), |s| s.reason.clone());
-        bail!("{} {}: cannot be auto-labelled: {why}", info.source_path, info.clip);
+        bail!("{}: cannot be auto-labelled: {why}", info.display_name());
     };
     let mut sources = vec![(contact::VERSION.to_string(), auto.segments.clone())];
     for name in &args.labels {
@@ -490,7 +490,7 @@ fn run_explain(args: ExplainArgs) -> anyhow::Result<ExitCode> {
     canvas.write_png(&args.output).with_context(|| format!("writing {}", args.output.display()))?;
 
     let a = &auto.analysis;
-    println!("{} {} ({} frames at {:.1} fps)", info.source_path, info.clip, frames, a.fps);
+    println!("{} ({} frames at {:.1} fps)", info.display_name(), frames, a.fps);
     println!("  leg length {:.3}, up {:?}, floor {:.3} (file units)", a.leg_length, a.up, a.floor);
     for (s, side) in SIDES.iter().enumerate() {
         let runs: Vec<String> = contact::runs(&a.contact[s]).iter().map(|r| format!("{}{}..{}", if r.on { "down " } else { "up " }, r.start, r.end)).collect();

@@ -67,7 +67,7 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
     let sequences = read::sequences(&lake)?;
     let take = super::labels::find_take(&sequences, &args.sequence)?;
     let image = read::motion_image(&lake, &take.sequence_id)?
-        .with_context(|| format!("{} {} has no motion image (see sequences.mapping_notes)", take.source_path, take.clip))?;
+        .with_context(|| format!("{} has no motion image (see sequences.mapping_notes)", take.display_name()))?;
     let map = LabelMap::load(&args.label_map)?;
     let mut sources = Vec::new();
     for source in &args.labels {
@@ -76,6 +76,6 @@ pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
     }
     let options = RenderOptions { px_per_frame: args.px_per_frame.max(1), ..RenderOptions::default() };
     plot::label_picture(&image, &sources, &map, &options)?.write_png(&args.output).with_context(|| format!("writing {}", args.output.display()))?;
-    println!("{} ({} {}, {} frames × {} rows)", args.output.display(), take.source_path, take.clip, image.frames, image.height);
+    println!("{} ({}, {} frames × {} rows)", args.output.display(), take.display_name(), image.frames, image.height);
     Ok(ExitCode::SUCCESS)
 }

@@ -55,9 +55,9 @@ use serde_json::json;
 /// mirrored (left and right joints swapped, the lateral axis negated, left and right classes
 /// swapped; --no-mirror), and each is played at a speed drawn from --speed (0.8-1.25x;
 /// --no-speed). --noise SIGMA adds Gaussian noise to every position (in leg lengths; off by
-/// default). --reverse plays half the takes backwards and --still-legs holds the legs of a
-/// quarter still (both off by default). docs/cross-dataset has the ablation behind these
-/// defaults.
+/// default). --reverse plays half the takes backwards (auto-labelled takes labelled again on
+/// the reversed motion) and --still-legs holds the legs of a quarter still (both off by
+/// default). docs/cross-dataset has the ablation behind these defaults.
 ///
 /// Takes are held out by take, never by frame: --holdout F keeps a seeded fraction aside and
 /// reports its metrics every epoch; --folds K runs K-fold cross-validation first (each take is
@@ -219,7 +219,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let only = super::labels::selected(&lake, &config.sequence)?;
     let source = config.source();
     let frame_rate = config.frame_rate();
-    let load = train::LoadOptions { only: only.as_ref(), frame_rate, positions: !options.augment.is_off() };
+    let load = train::LoadOptions { only: only.as_ref(), frame_rate, positions: !options.augment.is_off(), reversed_labels: options.augment.reverse };
     let data = train::load_training_data_with(&lake, &source, &map, &load)?;
     let examples: Vec<&Example> = data.examples.iter().collect();
     let classes = map.classes.clone();

@@ -86,6 +86,11 @@ pub const SOURCE: &str = "auto:contact-v2";
 /// The named definitions: the source each writes under and its thresholds. Each name belongs to
 /// its thresholds (see [`crate::labels::config::LabelsConfig::validate`]).
 pub const DEFINITIONS: [(&str, ContactParams); 2] = [("auto:contact-v1", CONTACT_V1), (SOURCE, CONTACT_V2)];
+
+/// The thresholds a reserved source name stands for ([`DEFINITIONS`]).
+pub fn definition(source: &str) -> Option<ContactParams> {
+    DEFINITIONS.iter().find(|(n, _)| *n == source).map(|(_, p)| *p)
+}
 /// What the `annotator` column says for automatic labels.
 pub const ANNOTATOR: &str = "motionlake";
 
@@ -314,6 +319,21 @@ impl Locomotion {
         }
         let leg_length = if samples > 0 { (legs / samples as f64) as f32 } else { 0.0 };
         Ok(Locomotion { fps, root: track(hips), feet, thighs, shoulders, leg_length })
+    }
+
+    /// The same motion played backwards: frame `t` is frame `frames − 1 − t`. A landing becomes
+    /// a lift-off, so the labels of a reversed take are found by labelling this, not by
+    /// reversing the take's labels.
+    pub fn reversed(&self) -> Locomotion {
+        let back = |track: &Vec<Vec3>| track.iter().rev().copied().collect::<Vec<Vec3>>();
+        Locomotion {
+            fps: self.fps,
+            root: back(&self.root),
+            feet: self.feet.clone().map(|side| side.iter().map(back).collect()),
+            thighs: self.thighs.clone().map(|t| back(&t)),
+            shoulders: self.shoulders.clone().map(|t| back(&t)),
+            leg_length: self.leg_length,
+        }
     }
 }
 
@@ -884,6 +904,17 @@ pub fn label_takes(
     params: &ContactParams,
     only: Option<&HashSet<String>>,
 ) -> Result<LabelledTakes, LabelError> {
+    label_takes_in(lake, params, only, false)
+}
+
+/// [`label_takes`] with every take played backwards ([`Locomotion::reversed`]): its segments
+/// are in the frames of the reversed take, whose frame `t` is the take's frame `frames − 1 − t`.
+/// What training's time-reversal augmentation learns from.
+pub fn label_takes_reversed(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>) -> Result<LabelledTakes, LabelError> {
+    label_takes_in(lake, params, only, true)
+}
+
+fn label_takes_in(lake: &Lake, params: &ContactParams, only: Option<&HashSet<String>>, reversed: bool) -> Result<LabelledTakes, LabelError> {
     let sequences = read::sequences(lake)?;
     let skeletons = read::skeletons(lake)?;
     let wanted: HashSet<String> =
@@ -929,7 +960,7 @@ pub fn label_takes(
             skipped.push(skip("no rows in the frames table".into()));
             continue;
         };
-        let result = Locomotion::from_joints(skeleton, &joints, world, info.fps).and_then(|loco| label(&loco, params));
+        let result = Locomotion::from_joints(skeleton, &joints, world, info.fps).and_then(|loco| label(&if reversed { loco.reversed() } else { loco }, params));
         match result {
             Ok(labels) => out.push((info, labels)),
             Err(e) => skipped.push(skip(e)),
@@ -1106,6 +1137,26 @@ mod tests {
         assert_eq!(segs[0].2, segs[1].1, "none must run up to the lift-off");
         assert_eq!(segs[4].2, segs[5].1, "none must start at the last landing");
         assert_eq!(segs.last().unwrap().2, 300);
+    }
+
+    #[test]
+    fn a_take_played_backwards_gets_its_own_landings() {
+        let loco = synthetic(
+            300,
+            &[(0, 60, 90, 0.5, 0.0), (1, 95, 125, 1.0, 0.0), (0, 130, 160, 1.0, 0.0), (1, 165, 195, 0.5, 0.0)],
+        );
+        let back = loco.reversed();
+        assert_eq!(back.frames(), 300);
+        assert_eq!((back.root[0], back.feet[1][0][299]), (loco.root[299], loco.feet[1][0][0]));
+        // Backwards the right foot lifts first (at 299 − 195 = 104) and every swing lands at what
+        // was its lift-off: steps end at 135, 170, 205, 240. Reversing the forward labels would put
+        // them at the forward landings (140, 175, 210), a double support (5 frames) late.
+        let segs = labels(&back);
+        assert_eq!(primitives(&segs), ["none", "begin_right_step", "left_step", "right_step", "end_left_step", "none"], "{segs:?}");
+        assert!(near(segs[1].1, 105), "{segs:?}");
+        for (seg, landing) in segs[1..5].iter().zip([135, 170, 205, 240]) {
+            assert!(near(seg.2, landing), "{segs:?}");
+        }
     }
 
     #[test]

@@ -287,7 +287,7 @@ pub fn classes_per_frame(segments: &[Segment], frames: usize, map: &LabelMap) ->
 pub struct TakeScore {
     /// The take.
     pub sequence_id: String,
-    /// Its file and clip (`source_path clip`), where the lake was read ([`evaluate_sources`]).
+    /// Its file and clip (`source_path clip`), where the lake was read ([`Comparison::report`]).
     pub source: Option<String>,
     /// Frames scored.
     pub frames: u64,
@@ -334,7 +334,75 @@ pub struct Report {
     pub per_take: Vec<TakeScore>,
 }
 
-/// Compares `candidate` with `reference` over the takes both label (and in `only`, if given).
+/// Two sources of one lake and its takes, read once: what [`Comparison::report`] and
+/// [`Comparison::groups`] score.
+#[derive(Debug, Clone)]
+pub struct Comparison {
+    reference: (SourceRef, BTreeMap<String, Vec<Segment>>),
+    candidate: (SourceRef, BTreeMap<String, Vec<Segment>>),
+    sequences: Vec<read::SequenceInfo>,
+}
+
+impl Comparison {
+    /// Reads both sources and the lake's takes.
+    pub fn read(lake: &Lake, reference: &SourceRef, candidate: &SourceRef) -> Result<Comparison, LabelError> {
+        Ok(Comparison { reference: table::read_source_named(lake, reference)?, candidate: table::read_source_named(lake, candidate)?, sequences: read::sequences(lake)? })
+    }
+
+    fn sides(&self) -> (Labelled<'_>, Labelled<'_>) {
+        (Labelled { name: &self.reference.0, by_take: &self.reference.1 }, Labelled { name: &self.candidate.0, by_take: &self.candidate.1 })
+    }
+
+    fn frame_counts(&self) -> BTreeMap<String, usize> {
+        self.sequences.iter().map(|s| (s.sequence_id.clone(), s.frame_count)).collect()
+    }
+
+    /// Compares the candidate with the reference over the takes both label (and in `only`, if
+    /// given); each take's score names its file.
+    pub fn report(&self, map: &LabelMap, only: Option<&HashSet<String>>) -> Result<Report, LabelError> {
+        let (r, c) = self.sides();
+        let mut report = evaluate_segments(r, c, &self.frame_counts(), map, only)?;
+        let names: HashMap<&str, String> = self.sequences.iter().map(|s| (s.sequence_id.as_str(), s.display_name())).collect();
+        for t in &mut report.per_take {
+            t.source = names.get(t.sequence_id.as_str()).cloned();
+        }
+        Ok(report)
+    }
+
+    /// [`Comparison::report`] per group of takes: the first capture group of the regular
+    /// expression `pattern` (else its whole match) on a take's name
+    /// ([`read::SequenceInfo::display_name`]) names its group. Takes the pattern does not match
+    /// are in no group; groups come sorted by name. Where a model fails by kind of motion, rig or
+    /// performer shows here (`dataset-1_([a-z-]+)_` groups Bandai Namco's takes by content).
+    pub fn groups(&self, map: &LabelMap, only: Option<&HashSet<String>>, pattern: &str) -> Result<Vec<GroupScore>, LabelError> {
+        let pattern = regex::Regex::new(pattern).map_err(|e| LabelError::Invalid(format!("group pattern: {e}")))?;
+        let mut groups: BTreeMap<String, HashSet<String>> = BTreeMap::new();
+        for s in self.sequences.iter().filter(|s| only.is_none_or(|o| o.contains(&s.sequence_id))) {
+            let name = s.display_name();
+            let Some(caps) = pattern.captures(&name) else { continue };
+            let Some(group) = caps.get(1).or_else(|| caps.get(0)) else { continue };
+            groups.entry(group.as_str().to_string()).or_default().insert(s.sequence_id.clone());
+        }
+        let (r, c) = self.sides();
+        let frame_counts = self.frame_counts();
+        let mut scores = Vec::new();
+        for (group, ids) in groups {
+            // A group whose takes neither source labels has nothing to score.
+            if !ids.iter().any(|id| r.by_take.contains_key(id) && c.by_take.contains_key(id)) {
+                continue;
+            }
+            let report = evaluate_segments(r, c, &frame_counts, map, Some(&ids))?;
+            scores.push(GroupScore { group, metrics: report.metrics });
+        }
+        if scores.is_empty() {
+            return Err(LabelError::Invalid(format!("the pattern '{pattern}' puts no take that both sources label in a group")));
+        }
+        Ok(scores)
+    }
+}
+
+/// Compares `candidate` with `reference` over the takes both label (and in `only`, if given):
+/// [`Comparison::read`], then [`Comparison::report`].
 pub fn evaluate_sources(
     lake: &Lake,
     reference: &SourceRef,
@@ -342,22 +410,10 @@ pub fn evaluate_sources(
     map: &LabelMap,
     only: Option<&HashSet<String>>,
 ) -> Result<Report, LabelError> {
-    let (reference, refs) = table::read_source_named(lake, reference)?;
-    let (candidate, cands) = table::read_source_named(lake, candidate)?;
-    let sequences = read::sequences(lake)?;
-    let frame_counts: BTreeMap<String, usize> = sequences.iter().map(|s| (s.sequence_id.clone(), s.frame_count)).collect();
-    let mut report = evaluate_segments(Labelled { name: &reference, by_take: &refs }, Labelled { name: &candidate, by_take: &cands }, &frame_counts, map, only)?;
-    let sources: HashMap<&str, String> = sequences
-        .iter()
-        .map(|s| (s.sequence_id.as_str(), if s.clip.is_empty() { s.source_path.clone() } else { format!("{} {}", s.source_path, s.clip) }))
-        .collect();
-    for t in &mut report.per_take {
-        t.source = sources.get(t.sequence_id.as_str()).cloned();
-    }
-    Ok(report)
+    Comparison::read(lake, reference, candidate)?.report(map, only)
 }
 
-/// One group of takes of [`evaluate_groups`] and how it scores.
+/// One group of takes of [`Comparison::groups`] and how it scores.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct GroupScore {
     /// The group's name: what the pattern captured.
@@ -366,11 +422,7 @@ pub struct GroupScore {
     pub metrics: Metrics,
 }
 
-/// [`evaluate_sources`] per group of takes: the first capture group of the regular expression
-/// `pattern` (else its whole match) on a take's `source_path clip` names its group. Takes the
-/// pattern does not match are in no group; groups come sorted by name. Where a model fails by
-/// kind of motion, rig or performer shows here (`dataset-1_([a-z-]+)_` groups Bandai Namco's
-/// takes by content).
+/// [`Comparison::read`], then [`Comparison::groups`].
 pub fn evaluate_groups(
     lake: &Lake,
     reference: &SourceRef,
@@ -379,35 +431,10 @@ pub fn evaluate_groups(
     only: Option<&HashSet<String>>,
     pattern: &str,
 ) -> Result<Vec<GroupScore>, LabelError> {
-    let pattern = regex::Regex::new(pattern).map_err(|e| LabelError::Invalid(format!("group pattern: {e}")))?;
-    let (reference, refs) = table::read_source_named(lake, reference)?;
-    let (candidate, cands) = table::read_source_named(lake, candidate)?;
-    let sequences = read::sequences(lake)?;
-    let frame_counts: BTreeMap<String, usize> = sequences.iter().map(|s| (s.sequence_id.clone(), s.frame_count)).collect();
-    let mut groups: BTreeMap<String, HashSet<String>> = BTreeMap::new();
-    for s in sequences.iter().filter(|s| only.is_none_or(|o| o.contains(&s.sequence_id))) {
-        let name = format!("{} {}", s.source_path, s.clip);
-        let Some(caps) = pattern.captures(&name) else { continue };
-        let Some(group) = caps.get(1).or_else(|| caps.get(0)) else { continue };
-        groups.entry(group.as_str().to_string()).or_default().insert(s.sequence_id.clone());
-    }
-    let (r, c) = (Labelled { name: &reference, by_take: &refs }, Labelled { name: &candidate, by_take: &cands });
-    let mut scores = Vec::new();
-    for (group, ids) in groups {
-        // A group whose takes neither source labels has nothing to score.
-        if !ids.iter().any(|id| refs.contains_key(id) && cands.contains_key(id)) {
-            continue;
-        }
-        let report = evaluate_segments(r, c, &frame_counts, map, Some(&ids))?;
-        scores.push(GroupScore { group, metrics: report.metrics });
-    }
-    if scores.is_empty() {
-        return Err(LabelError::Invalid(format!("the pattern '{pattern}' puts no take that both sources label in a group")));
-    }
-    Ok(scores)
+    Comparison::read(lake, reference, candidate)?.groups(map, only, pattern)
 }
 
-/// The groups of [`evaluate_groups`] as one markdown table, a row per group.
+/// The groups of [`Comparison::groups`] as one markdown table, a row per group.
 pub fn groups_markdown(groups: &[GroupScore]) -> String {
     let rows = groups.iter().map(|g| {
         let m = &g.metrics;

@@ -12,7 +12,7 @@ use crate::kinematics::WorldPositions;
 use crate::motion::{Channel, Joint, Skeleton};
 
 /// One `sequences` row, the columns later stages need.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct SequenceInfo {
     /// Stable take id.
     pub sequence_id: String,
@@ -37,6 +37,18 @@ pub struct SequenceInfo {
     pub content_hash: String,
     /// Mean thigh-to-ankle length in file units, when the take is mapped.
     pub leg_length: Option<f64>,
+}
+
+impl SequenceInfo {
+    /// How people name the take: its path, then its clip where it has one (`path clip`). What
+    /// `--sequence` patterns and `eval --group-by` match against, and what reports print.
+    pub fn display_name(&self) -> String {
+        if self.clip.is_empty() {
+            self.source_path.clone()
+        } else {
+            format!("{} {}", self.source_path, self.clip)
+        }
+    }
 }
 
 fn bad(table: &str, what: &str) -> LakeError {
@@ -403,4 +415,17 @@ pub fn canonical_positions_of(lake: &Lake, wanted: Option<&HashSet<String>>) -> 
         out.insert(id, CanonicalPositions { frames, xyz, frame, leg_length });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_take_is_named_by_its_path_and_clip() {
+        let bvh = SequenceInfo { sequence_id: "a".into(), source_path: "cmu/01_01.bvh".into(), ..SequenceInfo::default() };
+        assert_eq!(bvh.display_name(), "cmu/01_01.bvh", "no trailing space without a clip");
+        let gltf = SequenceInfo { clip: "Walk".into(), source_path: "rig.glb".into(), ..bvh };
+        assert_eq!(gltf.display_name(), "rig.glb Walk");
+    }
 }

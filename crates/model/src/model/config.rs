@@ -86,8 +86,9 @@ pub struct TrainConfig {
     #[serde(default)]
     pub no_mirror: bool,
 
-    /// Also play half the takes backwards in training (begin and end steps, reach and retrieve
-    /// swapped) [default: off; docs/cross-dataset/reverse-and-still has why].
+    /// Also play half the takes backwards in training, labelled again by the contact labeller on
+    /// the reversed motion (labels from elsewhere: reversed, with begin and end steps, reach and
+    /// retrieve swapped) [default: off; docs/cross-dataset/reverse-and-still has why].
     #[arg(long)]
     #[serde(default)]
     pub reverse: bool,

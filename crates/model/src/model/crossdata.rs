@@ -170,7 +170,7 @@ pub fn run(
     let mut out = Vec::new();
     for map in s.label_maps {
         for recipe in s.recipes {
-            let data = train::load_training_data_with(lake, s.labels, map, &LoadOptions { frame_rate: recipe.frame_rate, positions: !recipe.augment.is_off(), only: None })?;
+            let data = train::load_training_data_with(lake, s.labels, map, &LoadOptions { frame_rate: recipe.frame_rate, positions: !recipe.augment.is_off(), reversed_labels: recipe.augment.reverse, only: None })?;
             for split in s.splits {
                 let (tr, te) = sides(&data, split, &paths)?;
                 for spec in s.networks {

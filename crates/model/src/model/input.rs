@@ -28,9 +28,11 @@ pub struct Augmentation {
     /// and right classes swapped (body and heading frames only).
     #[serde(default)]
     pub mirror: bool,
-    /// Play half of the takes backwards: frames in reverse order, begin and end steps swapped, and
-    /// reach and retrieve ([`crate::labels::vocab::LabelMap::reverse_classes`]). A step played
-    /// backwards is the same foot stepping backwards, which is what walking backwards looks like.
+    /// Play half of the takes backwards: frames in reverse order, labelled again by the contact
+    /// labeller on the reversed motion where it made the labels ([`TakeSource::reversed_targets`]),
+    /// else with begin and end steps swapped, and reach and retrieve
+    /// ([`crate::labels::vocab::LabelMap::reverse_classes`]). A step played backwards is the same
+    /// foot stepping backwards, which is what walking backwards looks like.
     #[serde(default)]
     pub reverse: bool,
     /// Hold the legs of a quarter of the takes still ([`crate::features::legs_held`]) while the
@@ -151,6 +153,11 @@ pub struct TakeSource {
     pub scaling: Scaling,
     /// Class per native frame, or [`super::ops::IGNORE_TARGET`].
     pub targets: Vec<i32>,
+    /// Class per native frame of the take played backwards, where the labeller that made
+    /// `targets` labelled the reversed motion (frame `f` here is the reversed take's frame
+    /// `frames − 1 − f`); `None`: a reversed take's classes are `targets` reversed, through
+    /// `reverse_classes`.
+    pub reversed_targets: Option<Vec<i32>>,
     /// The class of each class in a mirror image ([`crate::labels::vocab::LabelMap::mirror_classes`]).
     pub mirror_classes: Vec<usize>,
     /// The class of each class played backwards ([`crate::labels::vocab::LabelMap::reverse_classes`]).
@@ -198,13 +205,16 @@ impl TakeSource {
         let time = if draw.speed == 1.0 { *base } else { TimeBase::with_step(self.positions.frames, base.step * draw.speed).map_err(ModelError::new)? };
         let mirror = draw.mirror && mirrorable(self.positions.frame);
         let image = image_on(&self.positions, &self.scaling, &time, Draw { mirror, ..draw }, rng, resampler)?;
-        let mut targets = time.nearest(&self.targets);
+        let labelled_backwards = self.reversed_targets.as_ref().filter(|_| draw.reverse);
+        let mut targets = time.nearest(labelled_backwards.unwrap_or(&self.targets));
         if mirror {
             relabel(&mut targets, &self.mirror_classes);
         }
         if draw.reverse {
             targets.reverse();
-            relabel(&mut targets, &self.reverse_classes);
+            if labelled_backwards.is_none() {
+                relabel(&mut targets, &self.reverse_classes);
+            }
         }
         if draw.still {
             relabel(&mut targets, &self.still_classes);

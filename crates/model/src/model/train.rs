@@ -20,10 +20,12 @@ use super::ops::{LossStats, IGNORE_TARGET};
 use super::net::Model;
 use super::ModelError;
 use crate::features::{MotionImage, Resampler, Scaling, TimeBase};
+use crate::labels::contact;
 use crate::labels::eval::{classes_per_frame, evaluate, Metrics, TakeFrames};
 use motionlake_random::{take_rng, SplitMix64};
 use crate::labels::table::{read_source, SourceRef};
 use crate::labels::vocab::LabelMap;
+use crate::labels::Segment;
 use crate::lake::{read, Lake};
 
 /// One labelled take, ready for the network.
@@ -85,6 +87,10 @@ pub struct LoadOptions<'a> {
     pub frame_rate: Option<f64>,
     /// Keep each take's positions ([`Example::source`]), which augmentation needs.
     pub positions: bool,
+    /// Label each take played backwards too ([`TakeSource::reversed_targets`]), with the
+    /// labeller that made the source where it is one of [`contact::DEFINITIONS`]; other sources'
+    /// reversed takes keep their labels reversed.
+    pub reversed_labels: bool,
 }
 
 /// Image settings shared by every example (a model is trained on one kind of image).
@@ -146,6 +152,7 @@ pub fn load_training_data_with(lake: &Lake, source: &SourceRef, map: &LabelMap, 
     let mut images = read::motion_images(lake, Some(&stored)).map_err(lake_err)?;
     let mut positions = if from_positions.is_empty() { HashMap::new() } else { read::canonical_positions_of(lake, Some(&from_positions)).map_err(lake_err)? };
     let infos = read::image_infos(lake).map_err(lake_err)?;
+    let reversed_labels = if options.reversed_labels && !from_positions.is_empty() { labelled_backwards(lake, source, &from_positions)? } else { HashMap::new() };
     let mirror_classes = map.mirror_classes();
     let reverse_classes = map.reverse_classes();
     let still_classes = map.still_classes();
@@ -185,8 +192,20 @@ pub fn load_training_data_with(lake: &Lake, source: &SourceRef, map: &LabelMap, 
             let classes = classes_per_frame(segments, p.frames, map);
             let resampler = Resampler::new(info.height).ok_or_else(|| ModelError::new(format!("take {id}: image height {} is not usable", info.height)))?;
             let scaling = scaling_of(info);
-            let targets = classes.iter().map(|c| c.map_or(IGNORE_TARGET, |c| c as i32)).collect();
-            let source = Arc::new(TakeSource { positions: p, fps, scaling, targets, mirror_classes: mirror_classes.clone(), reverse_classes: reverse_classes.clone(), still_classes: still_classes.clone() });
+            let target = |c: &Option<usize>| c.map_or(IGNORE_TARGET, |c| c as i32);
+            let targets = classes.iter().map(target).collect();
+            // The labeller's segments are in the reversed take's frames; stored in the take's own.
+            let reversed_targets = reversed_labels.get(id).map(|segments| classes_per_frame(segments, p.frames, map).iter().rev().map(target).collect());
+            let source = Arc::new(TakeSource {
+                positions: p,
+                fps,
+                scaling,
+                targets,
+                reversed_targets,
+                mirror_classes: mirror_classes.clone(),
+                reverse_classes: reverse_classes.clone(),
+                still_classes: still_classes.clone(),
+            });
             let built = time_base(source.positions.frames, fps, options.frame_rate).and_then(|base| Example::from_source(id, &source, &base, Draw::NONE, &resampler, 0));
             match built {
                 Ok(mut e) => {
@@ -214,6 +233,16 @@ pub fn load_training_data_with(lake: &Lake, source: &SourceRef, map: &LabelMap, 
         return Err(ModelError::new(format!("no take labelled by '{source}' has a frame of a class of label map '{}'", map.name)));
     }
     Ok(TrainingData { examples, image, without_image, without_classes })
+}
+
+/// The segments the labeller that made `source` finds on each of `takes` played backwards
+/// (none where `source` is not one of [`contact::DEFINITIONS`], or a take cannot be labelled).
+fn labelled_backwards(lake: &Lake, source: &SourceRef, takes: &HashSet<String>) -> Result<HashMap<String, Vec<Segment>>, ModelError> {
+    let Some(params) = (source.table == "labels").then(|| contact::definition(&source.source)).flatten() else {
+        return Ok(HashMap::new());
+    };
+    let (labelled, _) = contact::label_takes_reversed(lake, &params, Some(takes)).map_err(|e| ModelError::new(format!("labelling the takes played backwards: {e}")))?;
+    Ok(labelled.into_iter().map(|(info, labels)| (info.sequence_id, labels.segments)).collect())
 }
 
 /// The scaling a take's image was made with, from its `sequences` row.
