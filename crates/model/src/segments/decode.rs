@@ -16,14 +16,14 @@
 
 use serde::{Deserialize, Serialize};
 
-/// How per-frame probabilities become segments.
+/// How per-frame probabilities become segments (`Viterbi` is [`Grammar::decode`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Decoder {
     /// Maximal runs of each frame's most probable class.
     #[default]
     Argmax,
-    /// [`Grammar::decode`]: minimum durations and the step grammar.
+    /// The most probable path under minimum durations and the step grammar.
     Viterbi,
 }
 
