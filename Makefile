@@ -25,6 +25,12 @@ SCIPY_STAMP := $(VENV)/.scipy-1.17.1
 # Pillow for the motion image test that compares our bicubic resize with PIL's.
 PILLOW_PACKAGES := pillow==12.1.1
 PILLOW_STAMP := $(VENV)/.pillow-12.1.1
+# The Delta Lake readers and the S3 server for tests/delta_lake.rs, in a venv of their own: DuckDB's
+# delta extension ships on PyPI for duckdb 1.5.5 only, while the main venv has duckdb 2. moto's
+# standalone server is the S3 endpoint the tests start on 127.0.0.1 (it honours If-None-Match).
+DELTA_VENV := $(SETUP_DIR)/delta-venv
+DELTA_PACKAGES := deltalake==1.7.0 polars==2.2.0 pyarrow==26.0.1 duckdb==1.5.5 duckdb-extension-delta==1.5.5 duckdb-extension-httpfs==1.5.5 'moto[server]==5.2.7'
+DELTA_STAMP := $(DELTA_VENV)/.deltalake-1.7.0-duckdb-1.5.5-moto-5.2.7
 # three.js and the Khronos glTF validator for the clips test: GLB clips are checked by the
 # validator, loaded by three's own GLTFLoader and played by its AnimationMixer in node
 # (tests/js/sample_glb.mjs). Needs node and npm.
@@ -57,6 +63,11 @@ $(VENV)/.ready:
 $(ORT_STAMP): $(VENV)/.ready
 	$(VENV)/bin/pip install --quiet --disable-pip-version-check $(ONNX_PACKAGES)
 	@test -n "$(ORT_LIB)" || { echo "onnxruntime $(ORT_VERSION) installed but libonnxruntime.so.$(ORT_VERSION) is not in $(VENV)" >&2; exit 2; }
+	touch $@
+
+$(DELTA_STAMP):
+	python3 -m venv $(DELTA_VENV)
+	$(DELTA_VENV)/bin/pip install --quiet --disable-pip-version-check $(DELTA_PACKAGES)
 	touch $@
 
 $(SCIPY_STAMP): $(VENV)/.ready
@@ -101,8 +112,8 @@ run: setup build
 	@echo "or with DuckDB:"
 	@echo "  $(VENV)/bin/python -c \"import duckdb; print(duckdb.sql(\\\"select primitive, count(*) segments, round(avg(confidence), 2) confidence from '$(LAKE)/segments/*.parquet' group by all order by 2 desc\\\"))\""
 
-test: setup browser $(NODE_STAMP)
-	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_NODE_MODULES=$(NODE_MODULES) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace --no-fail-fast
+test: setup browser $(NODE_STAMP) $(DELTA_STAMP)
+	MOTIONLAKE_PYTHON=$(VENV)/bin/python MOTIONLAKE_DELTA_PYTHON=$(DELTA_VENV)/bin/python MOTIONLAKE_SETUP_DIR=$(SETUP_DIR) MOTIONLAKE_NODE_MODULES=$(NODE_MODULES) MOTIONLAKE_REQUIRE_ORT=1 MOTIONLAKE_REQUIRE_CHROMIUM=1 MOTIONLAKE_REQUIRE_ALL=1 $(ORT_ENV) $(CARGO) test --release --locked --workspace --no-fail-fast
 
 bench: setup build
 	$(CARGO) bench --locked --bench ingest

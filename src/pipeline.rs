@@ -54,6 +54,19 @@ pub struct Pipeline {
     pub graph: Option<GraphConfig>,
     /// `[report]`: what the run report shows (it is written whenever the lake exists).
     pub report: Option<ReportConfig>,
+    /// `[delta]`: where `motionlake run` pushes the lake as Delta tables once a run completes.
+    pub delta: Option<DeltaSettings>,
+}
+
+/// `[delta]`: push the lake to Delta Lake tables after a completed run (`motionlake delta push`).
+///
+/// Only the settings live here: the push itself is the binary's (cargo feature `delta`), so that
+/// the library and its tests do not link delta-rs.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DeltaSettings {
+    /// The Delta lake: a local path, or an `s3://`, `gs://` or `az://` URL.
+    pub to: String,
 }
 
 /// A pipeline whose values are checked and whose settings files are read ([`Pipeline::prepare`]):

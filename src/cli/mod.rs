@@ -4,6 +4,8 @@
 mod clips;
 mod commit;
 mod compact;
+#[cfg(feature = "delta")]
+mod delta;
 mod eval;
 mod experiment;
 mod graph;
@@ -100,6 +102,9 @@ pub enum Command {
     Commit(commit::CommitArgs),
     #[allow(missing_docs)]
     Compact(compact::CompactArgs),
+    #[cfg(feature = "delta")]
+    #[allow(missing_docs)]
+    Delta(delta::DeltaArgs),
 }
 
 /// A progress bar with `template` (hidden with `quiet`), for the long stages.
@@ -133,5 +138,7 @@ pub fn run(cli: Cli) -> anyhow::Result<ExitCode> {
         Command::View(args) => view::run(args),
         Command::Commit(args) => commit::run(args),
         Command::Compact(args) => compact::run(args),
+        #[cfg(feature = "delta")]
+        Command::Delta(args) => delta::run(args),
     }
 }

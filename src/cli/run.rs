@@ -6,6 +6,7 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use anyhow::Context;
 use clap::Args;
 use indicatif::ProgressBar;
 use motionlake::pipeline::{self, Observer, Pipeline, RunSettings, Stage, StageOutcome};
@@ -113,8 +114,12 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
     let p = Pipeline::load(&args.pipeline)?;
     if args.check {
         let stages: Vec<&str> = p.stages().into_iter().map(Stage::as_str).collect();
-        println!("{}: valid; stages {}; lake {}", args.pipeline.display(), stages.join(" → "), p.lake.display());
+        let push = p.delta.as_ref().map(|d| format!("; then delta push to {}", d.to)).unwrap_or_default();
+        println!("{}: valid; stages {}; lake {}{push}", args.pipeline.display(), stages.join(" → "), p.lake.display());
         return Ok(ExitCode::SUCCESS);
+    }
+    if p.delta.is_some() && !cfg!(feature = "delta") {
+        anyhow::bail!("{}: [delta] needs a motionlake built with the cargo feature `delta`", args.pipeline.display());
     }
     let settings = RunSettings {
         jobs: args.jobs.unwrap_or(0),
@@ -131,6 +136,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<ExitCode> {
         if p.lake.exists() {
             eprintln!("== run {} {} in {:.1} s (table runs)", outcome.row.run_id, outcome.row.status, outcome.row.seconds);
         }
+    }
+    #[cfg(feature = "delta")]
+    if let (None, Some(delta)) = (&outcome.error, &p.delta) {
+        super::delta::push_and_print(&p.lake, &delta.to, args.quiet, false).context("pushing the lake to its [delta] target")?;
     }
     match outcome.error {
         Some(e) => Err(e.into()),

@@ -9,6 +9,7 @@
 //! DIR/.lake/lock                             held (flock) by the one process writing a snapshot
 //! DIR/.lake/readers                          shared flock of pinned readers (old snapshots stay)
 //! DIR/.lake/staging/<run>/                   an index run's private staging (owner: <run>.owner)
+//! DIR/.lake/snapshots/<run>/.version         the snapshot's publication number (1, 2, ...)
 //! ```
 //! A snapshot is a complete version of the lake: every table, new part files written by its run
 //! and the untouched ones hard-linked from the previous snapshot. A run writes into a fresh
@@ -300,6 +301,46 @@ impl Lake {
         Ok(names)
     }
 
+    /// The publication number of the snapshot this reader sees: 1 for a lake's first
+    /// publication, one more for each after it, 0 when nothing is published (or for a lake
+    /// published before versions were counted, until its next publication).
+    ///
+    /// Every publication happens under the write lock, so the numbers of one lake are unique and
+    /// in publication order: copies of the lake elsewhere (`motionlake delta push`) use it to
+    /// tell a newer version from an older one.
+    pub fn version(&self) -> u64 {
+        let dir = if self.tables == self.root { self.root.join(META_DIR).join(CURRENT_LINK) } else { self.tables.clone() };
+        fs::read_to_string(dir.join(VERSION_FILE)).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0)
+    }
+
+    /// Numbers the published snapshot if a motionlake from before version numbers published it
+    /// (it becomes version 1), and returns the published version. Takes the write lock briefly;
+    /// the snapshot's tables are not touched.
+    pub fn ensure_version(&self) -> Result<u64, LakeError> {
+        let live = self.live();
+        if live.version() > 0 || live.current_run().is_none() {
+            return Ok(live.version());
+        }
+        let _lock = self.lock()?;
+        let version = live.version();
+        if version > 0 {
+            return Ok(version);
+        }
+        let dir = self.root.join(META_DIR).join(CURRENT_LINK);
+        write_atomic(&dir.join(VERSION_FILE), b"1")?;
+        sync_dir(&dir)?;
+        Ok(1)
+    }
+
+    /// The run id of the snapshot this reader sees: the pinned one, or for a live lake the
+    /// published one.
+    pub fn snapshot_run(&self) -> Option<String> {
+        if self.tables == self.root {
+            return self.current_run();
+        }
+        self.tables.file_name().map(|n| n.to_string_lossy().into_owned())
+    }
+
     /// The run id of the published snapshot, if any.
     pub fn current_run(&self) -> Option<String> {
         let target = fs::read_link(self.root.join(META_DIR).join(CURRENT_LINK)).ok()?;
@@ -410,6 +451,8 @@ const CURRENT_LINK: &str = "current";
 
 /// The file pinned readers hold a shared lock on.
 const READERS: &str = "readers";
+/// In a snapshot directory: its publication number ([`Lake::version`]).
+const VERSION_FILE: &str = ".version";
 
 /// How long a writer waits for the lake's lock; `u64::MAX` means forever.
 static LOCK_TIMEOUT_MS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(u64::MAX);
@@ -586,6 +629,9 @@ impl Snapshot {
 
     /// Makes the whole snapshot visible with one atomic rename of `.lake/current`, then drops old snapshots.
     pub fn publish(self) -> Result<(), LakeError> {
+        // Under the write lock: the published version cannot change between this read and the swap.
+        let version = self.lake.live().version() + 1;
+        write_atomic(&self.dir.join(VERSION_FILE), version.to_string().as_bytes())?;
         sync_dir(&self.dir)?;
         for table in &self.tables {
             sync_dir(&self.dir.join(table))?;
@@ -861,5 +907,41 @@ mod tests {
             }
         }
         assert!(opened > 0, "the seeds hold readable Parquet files");
+    }
+
+    fn publish_empty(lake: &Lake) {
+        lake.begin_snapshot(&lake.fresh_run_id(), &["runs"]).unwrap().publish().unwrap();
+    }
+
+    #[test]
+    fn every_publication_numbers_the_lake_one_higher_and_a_pinned_reader_keeps_its_number() {
+        let dir = tempfile::tempdir().unwrap();
+        let lake = Lake::open(dir.path()).unwrap();
+        assert_eq!(lake.version(), 0);
+        publish_empty(&lake);
+        assert_eq!(lake.version(), 1);
+        let pinned = lake.pinned().unwrap();
+        publish_empty(&lake);
+        publish_empty(&lake);
+        assert_eq!(lake.version(), 3);
+        assert_eq!(pinned.version(), 1, "a pinned reader sees its snapshot's number");
+        assert!(pinned.snapshot_run().is_some());
+        assert_ne!(pinned.snapshot_run(), lake.snapshot_run(), "the pinned reader names its own snapshot");
+    }
+
+    #[test]
+    fn a_lake_published_before_numbers_is_numbered_once_without_touching_its_tables() {
+        let dir = tempfile::tempdir().unwrap();
+        let lake = Lake::open(dir.path()).unwrap();
+        publish_empty(&lake);
+        let run = lake.current_run().unwrap();
+        let file = dir.path().join(META_DIR).join("snapshots").join(&run).join(VERSION_FILE);
+        fs::remove_file(&file).unwrap();
+        assert_eq!(lake.version(), 0);
+        assert_eq!(lake.ensure_version().unwrap(), 1);
+        assert_eq!(lake.ensure_version().unwrap(), 1, "numbered once");
+        assert_eq!(lake.current_run().unwrap(), run, "no new snapshot");
+        publish_empty(&lake);
+        assert_eq!(lake.version(), 2);
     }
 }
