@@ -9,12 +9,11 @@ use std::collections::BTreeMap;
 use std::fs;
 use std::io::Read;
 use std::net::{TcpListener, TcpStream};
+use std::os::unix::fs::MetadataExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use indicatif::ProgressBar;
-use motionlake::index::{self, IndexOptions};
 use motionlake::lake::Lake;
 use serde_json::Value;
 
@@ -121,27 +120,7 @@ fn assert_reads(read: &Value, want: &BTreeMap<String, u64>, what: &str) {
     }
 }
 
-fn index(root: &Path, lake: &Path) {
-    index::run(&[root.to_path_buf()], lake, &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).expect("index run");
-}
-
-/// The sample BVH and glTF files, flat, in `dir`: (their sources, the copies).
-fn copy_sample(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
-    fs::create_dir_all(dir).unwrap();
-    let mut out = Vec::new();
-    for set in ["cmu", "games105", "gltf"] {
-        for e in fs::read_dir(common::sample_data().join(set)).unwrap().flatten() {
-            let p = e.path();
-            if p.extension().is_some_and(|x| x == "bvh" || x == "glb") {
-                let dest = dir.join(format!("{set}-{}", e.file_name().to_string_lossy()));
-                fs::copy(&p, &dest).unwrap();
-                out.push((p, dest));
-            }
-        }
-    }
-    out.sort();
-    out.into_iter().unzip()
-}
+use common::{copy_sample, index_dir as index};
 
 /// Per table, the Delta version the newest lake version names.
 fn table_versions(read: &Value) -> BTreeMap<String, u64> {
@@ -222,6 +201,12 @@ fn a_lake_pushed_to_s3_reads_the_same_everywhere_and_survives_retries_races_and_
         }
     }
 
+    // ... and read in place by the reading commands, by URL, at either version.
+    let cache = tmp.path().join("cache");
+    for (as_of, want) in [("1", &want1), ("2", &want2)] {
+        assert_eq!(count_sequences(to, Some(as_of), &cache, &env), want["sequences"], "query --lake {to} --as-of {as_of}");
+    }
+
     // Version 3, pushed by two processes at once: each table gets one commit between them,
     // and lake_versions one set of rows.
     fs::copy(&sources[0], &files[0]).unwrap();
@@ -279,6 +264,25 @@ fn a_lake_pushed_to_s3_reads_the_same_everywhere_and_survives_retries_races_and_
     assert_eq!(log(to, &env).iter().filter(|v| v["lake_version"] == 4).count(), 1);
 }
 
+/// `motionlake query --lake LAKE [--as-of AS_OF] "SELECT count(*) FROM sequences"`, reading
+/// Delta lakes through the cache `cache`.
+fn count_sequences(lake: &str, as_of: Option<&str>, cache: &Path, env: &[(&'static str, String)]) -> u64 {
+    let out = query_command(lake, as_of, cache, env).output().unwrap();
+    assert!(out.status.success(), "query --lake {lake} --as-of {as_of:?}: {}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<Value> = serde_json::from_slice(&out.stdout).unwrap();
+    rows[0]["n"].as_u64().unwrap()
+}
+
+fn query_command(lake: &str, as_of: Option<&str>, cache: &Path, env: &[(&'static str, String)]) -> Command {
+    let mut cmd = common::bin();
+    cmd.args(["query", "--format", "json", "--lake", lake]).env("MOTIONLAKE_CACHE_DIR", cache).envs(env.iter().map(|(k, v)| (*k, v.as_str())));
+    if let Some(a) = as_of {
+        cmd.args(["--as-of", a]);
+    }
+    cmd.arg("SELECT count(*) AS n FROM sequences");
+    cmd
+}
+
 /// `motionlake delta log --json`.
 fn log(to: &str, env: &[(&'static str, String)]) -> Vec<Value> {
     let out = common::bin().args(["delta", "log", "--to", to, "--json"]).envs(env.iter().map(|(k, v)| (*k, v.as_str()))).output().unwrap();
@@ -297,6 +301,7 @@ fn a_lake_pushed_to_a_local_path_reads_back_and_vacuum_removes_only_what_no_vers
     let to = to.to_str().unwrap();
     index(&root, &lake);
     push(&lake, to, &[]);
+    let want1 = local_rows(&lake);
     fs::remove_file(&files[0]).unwrap();
     index(&root, &lake);
     let second = push(&lake, to, &[]);
@@ -304,6 +309,28 @@ fn a_lake_pushed_to_a_local_path_reads_back_and_vacuum_removes_only_what_no_vers
     assert!(removed > 0, "{second}");
     let want = local_rows(&lake);
     assert_reads(&read(&python, to, None, &[]), &want, "local Delta lake");
+
+    // Time travel for motionlake's readers, by lake version and by the time each was pushed.
+    let cache = tmp.path().join("cache");
+    let history = log(to, &[]);
+    let pushed_at = |v: usize| history[v - 1]["pushed_at"].as_str().unwrap().to_string();
+    assert_eq!(count_sequences(to, None, &cache, &[]), want["sequences"]);
+    assert_eq!(count_sequences(to, Some("1"), &cache, &[]), want1["sequences"]);
+    assert_eq!(count_sequences(to, Some(&pushed_at(1)), &cache, &[]), want1["sequences"]);
+    assert_eq!(count_sequences(to, Some(&pushed_at(2)), &cache, &[]), want["sequences"]);
+    assert!(want1["sequences"] > want["sequences"]);
+    // Version 2 was pulled after version 1: the part files they share are one file on disk.
+    let versions: Vec<PathBuf> = fs::read_dir(fs::read_dir(&cache).unwrap().next().unwrap().unwrap().path()).unwrap().map(|e| e.unwrap().path()).collect();
+    assert_eq!(versions.len(), 2, "{versions:?}");
+    let linked = versions.iter().flat_map(|v| Lake::open(v).unwrap().pinned().unwrap().table_files("frames").unwrap()).filter(|f| fs::metadata(f).unwrap().nlink() > 1).count();
+    assert!(linked >= 2, "no frames part file of version 2 is linked to version 1's");
+    // Versions and times no lake version answers, and --as-of on a local lake, are errors.
+    for (lake_arg, as_of, says) in [(to, "3", "no lake version 3"), (to, "1970-01-01", "no lake version pushed at or before 1970-01-01T00:00:00.000Z"), (to, "last week", "neither a lake version"), (lake.to_str().unwrap(), "1", "keeps only its current version")] {
+        let out = query_command(lake_arg, Some(as_of), &cache, &[]).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--as-of {as_of}: {err}");
+        assert!(err.contains(says), "--as-of {as_of}: {err}");
+    }
 
     // A stray upload (as a killed push leaves) and the removed files go; what version 2 reads stays.
     let stray = Path::new(to).join("sequences").join("part-never-committed-00000.parquet");

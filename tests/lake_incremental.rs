@@ -10,8 +10,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use indicatif::ProgressBar;
-use motionlake::index::{self, IndexOptions, IndexSummary};
+use motionlake::index::IndexSummary;
 use motionlake::labels::contact::{self, ContactParams};
 use motionlake::lake::{read, Lake};
 
@@ -20,25 +19,11 @@ fn bin() -> Command {
 }
 
 fn index(root: &Path, lake: &Path) -> IndexSummary {
-    index::run(&[root.to_path_buf()], lake, &IndexOptions { jobs: 2, ..IndexOptions::default() }, &ProgressBar::hidden()).expect("index run")
+    common::index_dir(root, lake)
 }
 
-/// Copies every motion file of sample_data's BVH sets (flat) into `dir`.
 fn copy_sample(dir: &Path) -> Vec<PathBuf> {
-    fs::create_dir_all(dir).unwrap();
-    let mut out = Vec::new();
-    for set in ["cmu", "games105", "gltf"] {
-        for e in fs::read_dir(common::sample_data().join(set)).unwrap().flatten() {
-            let p = e.path();
-            if p.extension().is_some_and(|x| x == "bvh" || x == "glb" || x == "gltf") {
-                let dest = dir.join(format!("{set}-{}", e.file_name().to_string_lossy()));
-                fs::copy(&p, &dest).unwrap();
-                out.push(dest);
-            }
-        }
-    }
-    out.sort();
-    out
+    common::copy_sample(dir).1
 }
 
 fn ids_of(lake: &Lake, path_suffix: &str) -> HashSet<String> {

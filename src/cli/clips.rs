@@ -3,11 +3,9 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::Args;
 use motionlake::exports::clips::{self, ClipsConfig, ClipsSummary};
 use motionlake::labels::selection::DEFAULT_SELECTION_LIMIT;
-use motionlake::lake::Lake;
 
 /// Cut the segments a query selects out of their takes: one BVH or GLB file each
 ///
@@ -52,9 +50,13 @@ use motionlake::lake::Lake;
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct ClipsArgs {
-    /// The lake to read.
-    #[arg(long, value_name = "DIR")]
+    /// The lake to read: a lake directory, or a Delta lake (see --as-of).
+    #[arg(long, value_name = "DIR|URL")]
     pub lake: PathBuf,
+
+    #[allow(missing_docs)]
+    #[command(flatten)]
+    pub as_of: super::AsOfArg,
 
     /// The segments to cut: SQL whose result has sequence_id, start_frame and end_frame.
     #[arg(long, value_name = "SQL")]
@@ -88,7 +90,7 @@ pub struct ClipsArgs {
 
 /// Runs `motionlake clips`.
 pub fn run(args: ClipsArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake).with_context(|| format!("opening lake {}", args.lake.display()))?;
+    let lake = super::open_for_reading(&args.lake, &args.as_of)?;
     let rows = super::query::select_segments(&lake, &args.query, args.max_clips, "--max-clips")?;
     let bar = super::progress_bar(args.quiet, rows.len() as u64, "clips [{bar:30}] {human_pos}/{human_len} segments {elapsed_precise} (eta {eta})");
     let summary = clips::write_clips(&lake, &rows, &args.output, &args.config, &bar)?;

@@ -35,6 +35,11 @@ use motionlake_delta::{DeltaTarget, TablePush};
 ///   motionlake delta log --to s3://studio-mocap/lake
 ///   motionlake delta vacuum --to s3://studio-mocap/lake --retain 168
 ///   motionlake delta pull --from s3://studio-mocap/lake --as-of 41 --lake lake-v41
+///
+/// Reading commands (query, clips, render, view, eval) also take the Delta lake as --lake,
+/// with --as-of VERSION|TIME:
+///
+///   motionlake query --lake s3://studio-mocap/lake --as-of 2026-12-24 "SELECT count(*) FROM segments"
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct DeltaArgs {
@@ -63,9 +68,10 @@ pub struct PullArgs {
     #[arg(long, value_name = "DEST")]
     pub from: String,
 
-    /// The lake version to pull (`motionlake delta log` lists them); the newest by default.
-    #[arg(long, value_name = "VERSION")]
-    pub as_of: Option<i64>,
+    /// The lake version to pull (`motionlake delta log` lists them), or the newest pushed by a
+    /// UTC time (2026-12-24, 2026-12-24T22:00:00Z); the newest by default.
+    #[arg(long, value_name = "VERSION|TIME", value_parser = motionlake_delta::AsOf::parse)]
+    pub as_of: Option<motionlake_delta::AsOf>,
 
     /// The new local lake (a directory without a lake in it).
     #[arg(long, value_name = "DIR")]
@@ -143,14 +149,15 @@ pub fn run(args: DeltaArgs) -> anyhow::Result<ExitCode> {
 
 fn pull(args: PullArgs) -> anyhow::Result<ExitCode> {
     let target = DeltaTarget::parse(&args.from)?;
-    let done = motionlake_delta::pull(&target, args.as_of, &args.lake)?;
+    let done = motionlake_delta::pull(&target, &args.as_of.unwrap_or(motionlake_delta::AsOf::Newest), &args.lake)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&done)?);
     } else {
         println!(
-            "pulled lake version {} (snapshot {}) into {}: {} tables, {} part files, {:.1} MB, {} rows",
+            "pulled lake version {} (snapshot {}, pushed {}) into {}: {} tables, {} part files, {:.1} MB, {} rows",
             done.lake_version,
             done.snapshot,
+            done.pushed_at,
             args.lake.display(),
             done.tables,
             done.files,

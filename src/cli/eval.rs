@@ -9,7 +9,6 @@ use motionlake::labels::eval;
 use motionlake::labels::plot;
 use motionlake::labels::table::SourceRef;
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
-use motionlake::lake::Lake;
 
 /// Compare two label sources: frame accuracy, edit score, F1@{10,25,50}, confusion matrix
 ///
@@ -51,9 +50,13 @@ use motionlake::lake::Lake;
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct EvalArgs {
-    /// The lake to read.
-    #[arg(long, value_name = "DIR")]
+    /// The lake to read: a lake directory, or a Delta lake (see --as-of).
+    #[arg(long, value_name = "DIR|URL")]
     pub lake: PathBuf,
+
+    #[allow(missing_docs)]
+    #[command(flatten)]
+    pub as_of: super::AsOfArg,
 
     /// The source taken as truth (e.g. import:walks.csv): a label source as `graph --source`
     /// names one (`segments:<model id>`, `labels:<source>`, or a labels source).
@@ -105,7 +108,7 @@ pub struct EvalArgs {
 
 /// Runs `eval`.
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake)?.pinned()?;
+    let lake = super::open_for_reading(&args.lake, &args.as_of)?;
     let map = LabelMap::load(&args.label_map)?;
     let only = super::labels::selected(&lake, &args.sequence)?;
     let source = |table: &Option<String>, spec: &str| table.as_ref().map_or_else(|| SourceRef::parse(spec), |t| SourceRef::in_table(t.clone(), spec));

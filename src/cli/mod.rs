@@ -22,7 +22,11 @@ mod view;
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
+use std::path::Path;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use motionlake::lake::Lake;
 
 /// Exit status when some input files failed and `--strict` was given.
 pub const EXIT_BAD_INPUT: u8 = 1;
@@ -115,6 +119,79 @@ pub fn progress_bar(quiet: bool, length: u64, template: &str) -> indicatif::Prog
     let bar = indicatif::ProgressBar::new(length);
     bar.set_style(indicatif::ProgressStyle::with_template(template).unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()).progress_chars("=> "));
     bar
+}
+
+/// `--as-of`, and Delta lakes as `--lake`, for the commands that read a lake.
+#[derive(Debug, Clone, Args)]
+pub struct AsOfArg {
+    /// Read a Delta copy of the lake as it was at lake version VERSION, or at TIME (UTC).
+    ///
+    /// --lake may name a Delta lake that `motionlake delta push` writes, by path or by s3://,
+    /// gs://, az:// URL; without --as-of its newest version is read. VERSION is a number
+    /// `motionlake delta log` lists; TIME picks the newest version pushed by then, e.g.
+    /// 2026-12-24 (midnight) or 2026-12-24T22:00:00Z. The version is pulled once into the cache
+    /// (MOTIONLAKE_CACHE_DIR, else $XDG_CACHE_HOME/motionlake/delta, else
+    /// ~/.cache/motionlake/delta) and read there; a later version downloads only the part
+    /// files it adds. A local lake directory keeps only its current version.
+    #[arg(long, value_name = "VERSION|TIME", verbatim_doc_comment)]
+    pub as_of: Option<String>,
+}
+
+/// Opens the lake a reading command names, pinned to one version: a local lake directory, or a
+/// Delta lake (a path holding `lake_versions/`, or a URL) at `--as-of`.
+pub fn open_for_reading(lake: &Path, as_of: &AsOfArg) -> anyhow::Result<Lake> {
+    let spelled = lake.to_string_lossy();
+    let is_delta = spelled.contains("://") || lake.join("lake_versions").join("_delta_log").is_dir();
+    if !is_delta {
+        if as_of.as_of.is_some() {
+            anyhow::bail!("--as-of reads a Delta copy of the lake (`motionlake delta push --to DEST`, then --lake DEST); {} is a local lake, which keeps only its current version", lake.display());
+        }
+        if !lake.join(motionlake::lake::META_DIR).is_dir() {
+            anyhow::bail!("{} is not a motionlake lake (it has no {}/ directory); make one with `motionlake index`", lake.display(), motionlake::lake::META_DIR);
+        }
+        return Lake::open(lake).and_then(|l| l.pinned()).with_context(|| format!("opening lake {}", lake.display()));
+    }
+    open_delta(&spelled, as_of)
+}
+
+#[cfg(feature = "delta")]
+fn open_delta(spelled: &str, as_of: &AsOfArg) -> anyhow::Result<Lake> {
+    let choice = match &as_of.as_of {
+        Some(text) => motionlake_delta::AsOf::parse(text).map_err(|e| anyhow::anyhow!("--as-of {e}"))?,
+        None => motionlake_delta::AsOf::Newest,
+    };
+    let target = motionlake_delta::DeltaTarget::parse(spelled)?;
+    let cache = delta_cache_dir()?;
+    let (dir, pulled) = motionlake_delta::cached(&target, &choice, &cache)?;
+    if !pulled.cached {
+        eprintln!(
+            "motionlake: lake version {} of {} (pushed {}): {} part files downloaded ({:.1} MB), {} from the cache, in {}",
+            pulled.lake_version,
+            target.url(),
+            pulled.pushed_at,
+            pulled.files,
+            pulled.bytes as f64 / 1e6,
+            pulled.reused,
+            dir.display()
+        );
+    }
+    Lake::open(&dir).and_then(|l| l.pinned()).with_context(|| format!("opening the cached lake {}", dir.display()))
+}
+
+#[cfg(not(feature = "delta"))]
+fn open_delta(spelled: &str, _: &AsOfArg) -> anyhow::Result<Lake> {
+    anyhow::bail!("{spelled} is a Delta lake, and this motionlake was built without the cargo feature `delta`")
+}
+
+/// Where Delta lake versions are cached for reading.
+#[cfg(feature = "delta")]
+fn delta_cache_dir() -> anyhow::Result<std::path::PathBuf> {
+    let var = |name: &str| std::env::var_os(name).filter(|v| !v.is_empty()).map(std::path::PathBuf::from);
+    if let Some(dir) = var("MOTIONLAKE_CACHE_DIR") {
+        return Ok(dir);
+    }
+    let base = var("XDG_CACHE_HOME").or_else(|| var("HOME").map(|h| h.join(".cache"))).context("no cache directory: set MOTIONLAKE_CACHE_DIR")?;
+    Ok(base.join("motionlake").join("delta"))
 }
 
 /// Runs one parsed command line.

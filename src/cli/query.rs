@@ -36,12 +36,18 @@ use super::EXIT_FATAL;
 ///   motionlake query --lake lake --format csv -o takes.csv "SELECT source_path, frame_count, fps FROM sequences"
 ///
 ///   motionlake query --lake lake --tables
+///
+///   motionlake query --lake s3://studio-mocap/lake --as-of 2026-12-24 "SELECT count(*) FROM segments"
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct QueryArgs {
-    /// The lake to query.
-    #[arg(long, value_name = "DIR")]
+    /// The lake to query: a lake directory, or a Delta lake (see --as-of).
+    #[arg(long, value_name = "DIR|URL")]
     pub lake: PathBuf,
+
+    #[allow(missing_docs)]
+    #[command(flatten)]
+    pub as_of: super::AsOfArg,
 
     /// The SQL statement.
     #[arg(value_name = "SQL", required_unless_present = "tables")]
@@ -253,16 +259,12 @@ fn list_tables(lake: &Lake, ctx: &mut SQLContext, names: &[String]) -> anyhow::R
 
 /// Runs `motionlake query`.
 pub fn run(args: QueryArgs) -> anyhow::Result<ExitCode> {
-    if !args.lake.join(motionlake::lake::META_DIR).is_dir() {
-        eprintln!("motionlake: error: {} is not a motionlake lake (no {} directory); make one with `motionlake index`", args.lake.display(), motionlake::lake::META_DIR);
-        return Ok(ExitCode::from(EXIT_FATAL));
-    }
     if args.format == OutputFormat::Parquet && args.output.is_none() {
         eprintln!("motionlake: error: --format parquet needs -o FILE");
         return Ok(ExitCode::from(EXIT_FATAL));
     }
     // One published version for every table of the query, while writers publish new ones.
-    let lake = Lake::open(&args.lake).and_then(|l| l.pinned()).with_context(|| format!("opening lake {}", args.lake.display()))?;
+    let lake = super::open_for_reading(&args.lake, &args.as_of)?;
     let mut ctx = SQLContext::new();
     let names = register(&lake, &mut ctx)?;
     if args.tables {

@@ -9,7 +9,7 @@ use motionlake::features::RenderOptions;
 use motionlake::labels::plot;
 use motionlake::labels::table::{read_source_named, SourceRef};
 use motionlake::labels::vocab::{LabelMap, DEFAULT_MAP};
-use motionlake::lake::{read, Lake};
+use motionlake::lake::read;
 
 /// Draw a take's motion image as a PNG, with one coloured strip per label source under it
 ///
@@ -34,9 +34,13 @@ use motionlake::lake::{read, Lake};
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct RenderArgs {
-    /// The lake to read.
-    #[arg(long, value_name = "DIR")]
+    /// The lake to read: a lake directory, or a Delta lake (see --as-of).
+    #[arg(long, value_name = "DIR|URL")]
     pub lake: PathBuf,
+
+    #[allow(missing_docs)]
+    #[command(flatten)]
+    pub as_of: super::AsOfArg,
 
     /// sequence_id, or a unique part of "source_path clip".
     #[arg(long, value_name = "ID")]
@@ -63,7 +67,7 @@ pub struct RenderArgs {
 }
 
 pub fn run(args: RenderArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake)?.pinned()?;
+    let lake = super::open_for_reading(&args.lake, &args.as_of)?;
     let sequences = read::sequences(&lake)?;
     let take = super::labels::find_take(&sequences, &args.sequence)?;
     let image = read::motion_image(&lake, &take.sequence_id)?

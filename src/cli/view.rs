@@ -3,7 +3,6 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-use anyhow::Context;
 use clap::Args;
 use motionlake::labels::selection::DEFAULT_SELECTION_LIMIT;
 use motionlake::labels::vocab::DEFAULT_MAP;
@@ -49,9 +48,13 @@ use motionlake::view::{self, ViewConfig, ViewInput, DEFAULT_MAX_FPS, DEFAULT_MAX
 #[derive(Debug, Args)]
 #[command(verbatim_doc_comment)]
 pub struct ViewArgs {
-    /// The lake to read.
-    #[arg(long, value_name = "DIR")]
+    /// The lake to read: a lake directory, or a Delta lake (see --as-of).
+    #[arg(long, value_name = "DIR|URL")]
     pub lake: PathBuf,
+
+    #[allow(missing_docs)]
+    #[command(flatten)]
+    pub as_of: super::AsOfArg,
 
     /// Where to write the page.
     #[arg(short, long, value_name = "FILE")]
@@ -95,7 +98,7 @@ pub struct ViewArgs {
 }
 
 pub fn run(args: ViewArgs) -> anyhow::Result<ExitCode> {
-    let lake = Lake::open(&args.lake).and_then(|l| l.pinned()).with_context(|| format!("opening lake {}", args.lake.display()))?;
+    let lake = super::open_for_reading(&args.lake, &args.as_of)?;
     let sequences = read::sequences(&lake)?;
     let mut input = ViewInput::default();
     for pattern in &args.sequence {

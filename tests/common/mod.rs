@@ -225,3 +225,28 @@ pub fn headless(chromium: &Path, profile: &Path) -> std::process::Command {
         .arg(format!("--user-data-dir={}", profile.display()));
     c
 }
+
+/// Copies every motion file of sample_data's cmu, games105 and gltf sets into `dir`, flat (as
+/// `<set>-<name>`): (the sources, the copies), sorted alike.
+pub fn copy_sample(dir: &Path) -> (Vec<PathBuf>, Vec<PathBuf>) {
+    std::fs::create_dir_all(dir).unwrap();
+    let mut out = Vec::new();
+    for set in ["cmu", "games105", "gltf"] {
+        for e in std::fs::read_dir(sample_data().join(set)).unwrap().flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == "bvh" || x == "glb" || x == "gltf") {
+                let dest = dir.join(format!("{set}-{}", e.file_name().to_string_lossy()));
+                std::fs::copy(&p, &dest).unwrap();
+                out.push((p, dest));
+            }
+        }
+    }
+    out.sort();
+    out.into_iter().unzip()
+}
+
+/// `motionlake index ROOT --lake LAKE` through the library, two workers, no progress bar.
+pub fn index_dir(root: &Path, lake: &Path) -> motionlake::index::IndexSummary {
+    let options = motionlake::index::IndexOptions { jobs: 2, ..motionlake::index::IndexOptions::default() };
+    motionlake::index::run(&[root.to_path_buf()], lake, &options, &indicatif::ProgressBar::hidden()).expect("index run")
+}

@@ -18,6 +18,7 @@
 //!   retried push is a no-op and an older snapshot never overwrites a newer one. A commit that
 //!   loses a race to another writer is planned again on the new version and retried.
 
+pub mod as_of;
 pub mod pull;
 pub mod push;
 pub mod schema;
@@ -25,7 +26,8 @@ pub mod target;
 pub mod vacuum;
 pub mod versions;
 
-pub use pull::{pull, PullSummary};
+pub use as_of::AsOf;
+pub use pull::{cached, pull, PullSummary};
 pub use push::{push, PushSummary, TablePush};
 pub use target::DeltaTarget;
 pub use versions::{LakeVersion, LAKE_VERSIONS};

@@ -22,7 +22,7 @@ pub struct TableVacuum {
 /// that no version younger than `retain` reads (removed ones, and uploads a killed push never
 /// committed), then writes a checkpoint so that readers replay a short log.
 pub fn vacuum(target: &DeltaTarget, retain: std::time::Duration, dry_run: bool) -> Result<Vec<TableVacuum>, DeltaError> {
-    let mut tables: Vec<String> = versions::resolve(target, None)?.map(|v| v.tables.into_iter().map(|t| t.table).collect()).unwrap_or_default();
+    let mut tables: Vec<String> = versions::resolve(target, &crate::AsOf::Newest)?.map(|v| v.tables.into_iter().map(|t| t.table).collect()).unwrap_or_default();
     tables.push(LAKE_VERSIONS.to_string());
     crate::block_on(target.spelled(), async {
         let mut done = Vec::new();

@@ -16,6 +16,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use parquet::arrow::ArrowWriter;
 use serde::Serialize;
 
+use crate::as_of::AsOf;
 use crate::push::{commit, create, now_ms, txn_version};
 use crate::target::DeltaTarget;
 use crate::DeltaError;
@@ -62,14 +63,10 @@ pub fn history(target: &DeltaTarget) -> Result<Vec<LakeVersion>, DeltaError> {
     crate::block_on(target.spelled(), read(target))?
 }
 
-/// The lake version with its tables' Delta versions, as of `lake_version` (the newest when
-/// `None`): what a consistent reader opens.
-pub fn resolve(target: &DeltaTarget, lake_version: Option<i64>) -> Result<Option<LakeVersion>, DeltaError> {
-    let all = history(target)?;
-    Ok(match lake_version {
-        None => all.into_iter().last(),
-        Some(v) => all.into_iter().find(|l| l.lake_version == v),
-    })
+/// The lake version `as_of` names, with its tables' Delta versions: what a consistent reader
+/// opens. `None` when the target holds no such version.
+pub fn resolve(target: &DeltaTarget, as_of: &AsOf) -> Result<Option<LakeVersion>, DeltaError> {
+    Ok(as_of.pick(history(target)?))
 }
 
 /// The newest lake version recorded (0 when none).
