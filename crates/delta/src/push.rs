@@ -253,13 +253,23 @@ async fn upload(target: &DeltaTarget, table: &str, file: &PartFile) -> Result<u6
         let mut reader = tokio::fs::File::open(&file.path).await.map_err(read_err)?;
         let mut writer = WriteMultipart::new_with_chunk_size(store.put_multipart(&path).await.map_err(store_err)?, PART_BYTES);
         let mut buf = vec![0u8; 4 << 20];
-        loop {
-            let n = reader.read(&mut buf).await.map_err(read_err)?;
-            if n == 0 {
-                break;
+        let streamed = async {
+            loop {
+                let n = reader.read(&mut buf).await.map_err(read_err)?;
+                if n == 0 {
+                    break;
+                }
+                writer.wait_for_capacity(4).await.map_err(store_err)?;
+                writer.write(&buf[..n]);
             }
-            writer.wait_for_capacity(4).await.map_err(store_err)?;
-            writer.write(&buf[..n]);
+            writer.wait_for_capacity(0).await.map_err(store_err)
+        }
+        .await;
+        // A failed upload is aborted, so the store keeps (and bills) no orphaned parts; `finish`
+        // aborts by itself only when the completion fails.
+        if let Err(e) = streamed {
+            let _ = writer.abort().await;
+            return Err(e);
         }
         writer.finish().await.map_err(store_err)?;
     }
