@@ -1,7 +1,5 @@
 //! Which lake version a reader asks for: a number from `motionlake delta log`, or a time.
 
-use std::fmt;
-
 use crate::versions::LakeVersion;
 
 /// A reader's choice of lake version (`--as-of`).
@@ -41,16 +39,6 @@ impl AsOf {
             AsOf::Newest => history.into_iter().last(),
             AsOf::Version(v) => history.into_iter().find(|l| l.lake_version == *v),
             AsOf::Time(t) => history.into_iter().filter(|l| l.pushed_at.as_str() <= t.as_str()).max_by_key(|l| l.lake_version),
-        }
-    }
-}
-
-impl fmt::Display for AsOf {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            AsOf::Newest => f.write_str("the newest lake version"),
-            AsOf::Version(v) => write!(f, "lake version {v}"),
-            AsOf::Time(t) => write!(f, "the lake as of {t}"),
         }
     }
 }

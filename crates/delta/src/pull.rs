@@ -67,8 +67,7 @@ pub fn cached(target: &DeltaTarget, as_of: &AsOf, cache: &Path) -> Result<(PathB
     let home = cache.join(cache_name(target.url().as_str()));
     let dir = home.join(format!("v{:06}-{}", version.lake_version, safe_name(&version.snapshot)));
     if Lake::open(&dir)?.current_run().is_some() {
-        let summary = PullSummary { cached: true, rows: version.tables.iter().map(|t| t.rows).sum(), tables: version.tables.len(), ..summary_of(&version) };
-        return Ok((dir, summary));
+        return Ok((dir, PullSummary { cached: true, ..summary_of(&version) }));
     }
     let earlier: Vec<PathBuf> = fs::read_dir(&home)
         .map_err(|source| DeltaError::Io { path: home.clone(), source })?
@@ -91,8 +90,19 @@ fn resolve(target: &DeltaTarget, as_of: &AsOf) -> Result<LakeVersion, DeltaError
     })
 }
 
+/// What pulling `version` gives, before any file is downloaded or linked.
 fn summary_of(version: &LakeVersion) -> PullSummary {
-    PullSummary { lake_version: version.lake_version, snapshot: version.snapshot.clone(), pushed_at: version.pushed_at.clone(), tables: 0, files: 0, bytes: 0, reused: 0, rows: 0, cached: false }
+    PullSummary {
+        lake_version: version.lake_version,
+        snapshot: version.snapshot.clone(),
+        pushed_at: version.pushed_at.clone(),
+        tables: version.tables.len(),
+        files: 0,
+        bytes: 0,
+        reused: 0,
+        rows: version.tables.iter().map(|t| t.rows).sum(),
+        cached: false,
+    }
 }
 
 /// A directory name for a Delta lake's URL: readable, and unique by a hash of the whole URL.
@@ -135,7 +145,9 @@ fn pull_version(target: &DeltaTarget, version: &LakeVersion, dir: &Path, earlier
                 }
                 let local = snapshot.table_dir(&t.table).join(&name);
                 if let Some(have) = earlier.iter().map(|e| e.join(&t.table).join(&name)).find(|p| fs::metadata(p).is_ok_and(|m| m.len() as i64 == size)) {
-                    if fs::hard_link(&have, &local).or_else(|_| fs::copy(&have, &local).map(|_| ())).is_ok() {
+                    // A copy (where links fail) goes through write_atomic: a cached version is
+                    // trusted from its publication on, so its files must be whole and synced.
+                    if fs::hard_link(&have, &local).is_ok() || fs::read(&have).ok().is_some_and(|b| write_atomic(&local, &b).is_ok()) {
                         summary.reused += 1;
                         continue;
                     }
@@ -147,8 +159,6 @@ fn pull_version(target: &DeltaTarget, version: &LakeVersion, dir: &Path, earlier
                 summary.files += 1;
                 summary.bytes += bytes.len() as u64;
             }
-            summary.tables += 1;
-            summary.rows += t.rows;
         }
         Ok::<_, DeltaError>(())
     })??;
